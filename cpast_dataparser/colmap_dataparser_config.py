@@ -1,0 +1,57 @@
+"""Config of the COLMAP dataparser, and its registration (entry-point group
+`nerfstudio.dataparser_configs`, name `colmap`). Torch-free, so `ns-train --help` stays fast."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List, Optional, Tuple
+
+from cpast_studio.configs.base_config import Target
+from cpast_studio.data.dataparsers.base_dataparser import DataParserConfig
+from cpast_studio.plugins.registry import DataParserSpecification
+
+
+@dataclass
+class ColmapDataParserConfig(DataParserConfig):
+    """COLMAP dataset (as written by `ns-process-data images` or COLMAP itself)."""
+
+    _target: Target = "cpast_dataparser.colmap_dataparser:ColmapDataParser"
+    colmap_path: Optional[Path] = None
+    """Sparse model folder, relative to data; None searches sparse/0, sparse, dense/sparse (the usual places)."""
+    images_path: Path = Path("images")
+    """Photos folder, relative to data; 'images' is where COLMAP and ns-process-data put them."""
+    masks_path: Path = Path("masks")
+    """Masks folder (masks/<image name>.png or masks/<stem>.png, 0 = ignore); 'masks' is COLMAP's layout."""
+    dense_points_path: Path = Path("dense/fused.ply")
+    """Dense point cloud, relative to data; dense/fused.ply is where `colmap stereo_fusion` writes it."""
+    dense_visibility_path: Optional[Path] = None
+    """Visibility of the dense points; None takes <dense_points_path>.vis, COLMAP's own name for it."""
+    dense_model_path: Optional[Path] = None
+    """Model whose image order fused.ply.vis uses; None takes dense/sparse if present (the undistorted model fusion ran on), else the sparse model."""
+    max_image_size: int = 400
+    """Longest image side in pixels (never upscaled; 0 keeps full size): archival scans carry little detail beyond this, and it keeps training fast."""
+    gray_image_names: List[str] = field(default_factory=list)
+    """Images to treat as gray whatever the detector says (COLMAP image names); empty trusts the detector."""
+    color_image_names: List[str] = field(default_factory=list)
+    """Images to treat as color whatever the detector says (COLMAP image names); empty trusts the detector."""
+    eval_image_names: List[str] = field(default_factory=list)
+    """Images held out for evaluation (COLMAP image names); empty uses eval_every_n."""
+    eval_every_n: int = 0
+    """Every n-th image (from the first) is an eval image; 0 trains on all, as archival photo sets are too small to spare views."""
+    scene_center: Optional[Tuple[float, float, float]] = None
+    """Center of the scene sphere in COLMAP world units; None takes the median of the well-triangulated sparse points."""
+    scene_radius: Optional[float] = None
+    """Radius of the scene sphere in COLMAP world units (used as is, no margin); None derives it from the sparse points."""
+    scene_radius_percentile: float = 0.95
+    """Share of the sparse points the sphere must reach before the margin: 0.95 ignores up to 5% far outliers (background, mismatches)."""
+    scene_radius_margin: float = 1.1
+    """Factor on that radius: 10% room for the surfaces beyond the sampled points (roofs, edges seen by few images)."""
+    orient_up: bool = True
+    """Rotate the scene so that the cameras' average up direction is +z, so meshes stand upright in viewers."""
+
+
+colmap_dataparser = DataParserSpecification(
+    config=ColmapDataParserConfig(),
+    description="COLMAP dataset: sparse model, photos, optional masks and dense fused.ply points.",
+)

@@ -1,0 +1,152 @@
+"""NeuS-W field: an SDF MLP with geometric features and a color MLP with appearance embeddings."""
+
+from __future__ import annotations
+
+import math
+from typing import List, Optional, Tuple
+
+import torch
+from torch import Tensor, nn
+
+from cpast_method.fields.sdf_field_config import SDFFieldConfig
+from cpast_studio.field_components.encodings import FrequencyEncoding, HashEncoding
+
+
+def _fibonacci_directions(count: int) -> Tensor:  # [count, 3] unit vectors, evenly spread
+    index = torch.arange(count, dtype=torch.float32) + 0.5
+    polar = torch.acos(1.0 - 2.0 * index / count)
+    azimuth = math.pi * (1.0 + math.sqrt(5.0)) * index
+    return torch.stack([torch.cos(azimuth) * torch.sin(polar), torch.sin(azimuth) * torch.sin(polar), torch.cos(polar)], -1)
+
+
+class SDFNetwork(nn.Module):
+    """x -> (sdf, geometric feature), initialised to the SDF of a sphere."""
+
+    def __init__(self, config: SDFFieldConfig):
+        super().__init__()
+        self.config = config
+        if config.encoding == "hash":
+            self.encoding = HashEncoding(
+                num_levels=config.hash_num_levels,
+                features_per_level=config.hash_features_per_level,
+                log2_hashmap_size=config.hash_log2_size,
+                base_resolution=config.hash_base_resolution,
+                max_resolution=config.hash_max_resolution,
+            )
+        else:
+            self.encoding = FrequencyEncoding(3, config.position_frequencies, include_input=False)
+        self.input_dim = 3 + self.encoding.out_dim  # the raw position always leads the input
+        dims = [self.input_dim] + [config.hidden_dim] * (config.num_layers - 1) + [1 + config.geometric_feature_dim]
+        self.layers = nn.ModuleList()
+        for index in range(len(dims) - 1):
+            out_dim = dims[index + 1] - (self.input_dim if index + 1 in config.skip_layers else 0)
+            layer = nn.Linear(dims[index], out_dim)
+            if config.geometric_init:
+                self._geometric_init(layer, index, len(dims) - 1)
+            self.layers.append(layer)
+        self.activation = nn.Softplus(beta=config.softplus_beta)
+        if config.geometric_init:
+            self._calibrate_to_sphere()
+        if config.weight_norm:
+            for index, layer in enumerate(self.layers):
+                self.layers[index] = nn.utils.parametrizations.weight_norm(layer)
+
+    def _geometric_init(self, layer: nn.Linear, index: int, num_linear: int) -> None:
+        """SAL's initialisation: the network starts as |x| - init_radius (positive outside)."""
+        out_dim, in_dim = layer.weight.shape
+        if index == num_linear - 1:
+            nn.init.normal_(layer.weight, mean=math.sqrt(math.pi) / math.sqrt(in_dim), std=1e-4)
+            nn.init.constant_(layer.bias, -self.config.init_radius)
+            return
+        nn.init.constant_(layer.bias, 0.0)
+        nn.init.normal_(layer.weight, 0.0, math.sqrt(2) / math.sqrt(out_dim))
+        if index == 0:
+            # Evenly spread directions instead of random ones: a sum of ReLU(d . x) over evenly
+            # spread d is close to c |x|, so even a narrow first layer starts as a round sphere.
+            layer.weight.data[:, :3] = _fibonacci_directions(out_dim) * math.sqrt(2 * 3 / out_dim)
+            layer.weight.data[:, 3:] = 0.0  # encoding starts silent: only x shapes the sphere
+        elif index in self.config.skip_layers:
+            layer.weight.data[:, -(self.input_dim - 3) :] = 0.0
+
+    @torch.no_grad()
+    def _calibrate_to_sphere(self) -> None:
+        """Rescale the SDF output so that it matches |x| - init_radius in least squares inside
+        the unit ball: the random init is only proportional to |x| on average."""
+        generator = torch.Generator().manual_seed(0)
+        directions = nn.functional.normalize(torch.randn(4096, 3, generator=generator), dim=-1)
+        positions = directions * torch.rand(4096, 1, generator=generator) ** (1 / 3)
+        last = self.layers[-1]
+        raw = self(positions)[0][:, 0] - last.bias[0]  # [4096]
+        target = positions.norm(dim=-1) - self.config.init_radius
+        design = torch.stack([raw, torch.ones_like(raw)], dim=-1)
+        scale, offset = torch.linalg.lstsq(design, target[:, None]).solution[:, 0]
+        last.weight.mul_(scale)
+        last.bias[0] = offset
+
+    def forward(self, positions: Tensor) -> Tuple[Tensor, Tensor]:  # [n, 3] -> [n, 1], [n, f]
+        inputs = torch.cat([positions, self.encoding(positions)], dim=-1)
+        hidden = inputs
+        for index, layer in enumerate(self.layers):
+            if index in self.config.skip_layers:
+                hidden = torch.cat([hidden, inputs], dim=-1) / math.sqrt(2)
+            hidden = layer(hidden)
+            if index < len(self.layers) - 1:
+                hidden = self.activation(hidden)
+        return hidden[:, :1], hidden[:, 1:]
+
+
+class ColorNetwork(nn.Module):
+    """(x, view direction, normal, feature, appearance) -> rgb in [0, 1] (NeuS-W's color MLP)."""
+
+    def __init__(self, config: SDFFieldConfig):
+        super().__init__()
+        self.direction_encoding = FrequencyEncoding(3, config.direction_frequencies, include_input=True)
+        in_dim = 3 + self.direction_encoding.out_dim + 3 + config.geometric_feature_dim + config.appearance_embedding_dim
+        dims = [in_dim] + [config.hidden_dim_color] * (config.num_layers_color - 1) + [3]
+        layers: List[nn.Module] = []
+        for index in range(len(dims) - 1):
+            layers.append(nn.Linear(dims[index], dims[index + 1]))
+            layers.append(nn.ReLU() if index < len(dims) - 2 else nn.Sigmoid())
+        self.mlp = nn.Sequential(*layers)
+
+    def forward(self, positions, directions, normals, features, appearance) -> Tensor:  # [n, ...] -> [n, 3]
+        inputs = torch.cat([positions, self.direction_encoding(directions), normals, features, appearance], dim=-1)
+        return self.mlp(inputs)
+
+
+class SDFField(nn.Module):
+    """The foreground field of NeuS-W: SDF, color, appearance embeddings and NeuS's deviation."""
+
+    def __init__(self, config: SDFFieldConfig, num_images: int):
+        super().__init__()
+        self.config = config
+        self.sdf_network = SDFNetwork(config)
+        self.color_network = ColorNetwork(config)
+        self.appearance_embedding = nn.Embedding(num_images, config.appearance_embedding_dim)
+        nn.init.normal_(self.appearance_embedding.weight, 0.0, 0.01)
+        self.variance = nn.Parameter(torch.tensor(config.init_variance))
+
+    def inverse_deviation(self) -> Tensor:  # [] NeuS's s, the sharpness of the surface
+        return torch.exp(self.variance * 10.0).clamp(1e-6, 1e6)
+
+    def sdf(self, positions: Tensor) -> Tensor:  # [n, 3] -> [n, 1]
+        return self.sdf_network(positions)[0]
+
+    def sdf_features_gradients(self, positions: Tensor, create_graph: bool) -> Tuple[Tensor, Tensor, Tensor]:
+        """SDF [n, 1], features [n, f] and dSDF/dx [n, 3] (create_graph for the eikonal loss)."""
+        with torch.enable_grad():
+            positions = positions.detach().requires_grad_(True)
+            sdf, features = self.sdf_network(positions)
+            (gradients,) = torch.autograd.grad(sdf, positions, torch.ones_like(sdf), create_graph=create_graph)
+        return sdf, features, gradients
+
+    def appearance(self, image_indices: Optional[Tensor], count: int) -> Tensor:  # -> [count, a]
+        """Embeddings of the given images, or the average embedding (inference, as the paper)."""
+        if image_indices is None:
+            return self.appearance_embedding.weight.mean(dim=0, keepdim=True).expand(count, -1)
+        return self.appearance_embedding(image_indices)
+
+    def colors(self, positions, directions, gradients, features, image_indices: Optional[Tensor]) -> Tensor:
+        normals = nn.functional.normalize(gradients, dim=-1)
+        appearance = self.appearance(image_indices, positions.shape[0])
+        return self.color_network(positions, directions, normals, features, appearance)

@@ -1,0 +1,38 @@
+"""Photometric losses: the usual RGB loss, and the paper's color appearance embedding loss.
+
+Interface (any SDF or NeRF method can use it): rendered RGB [num_rays, 3], the photo's pixel
+[num_rays, 3] and whether the ray's photo is gray [num_rays] -> a scalar loss.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+# Rec. 709 luminance weights, as in the paper (eq. 5).
+LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
+
+ColorLossMode = Literal["rgb", "luminance"]
+
+
+def luminance(rgb: Tensor) -> Tensor:  # [..., 3] -> [...]
+    weights = torch.tensor(LUMINANCE_WEIGHTS, dtype=rgb.dtype, device=rgb.device)
+    return (rgb * weights).sum(dim=-1)
+
+
+def rgb_loss(rendered: Tensor, target: Tensor, is_gray: Tensor) -> Tensor:
+    """Earlier practice: gray photos count as RGB with three equal channels; 1/2 |C - C'|^2."""
+    return 0.5 * ((rendered - target) ** 2).sum(dim=-1).mean()
+
+
+def color_appearance_loss(rendered: Tensor, target: Tensor, is_gray: Tensor) -> Tensor:
+    """The paper's eq. 6: gray rays compare luminance, color rays all three channels."""
+    gray_error = (luminance(target) - luminance(rendered)) ** 2  # [num_rays]
+    color_error = ((target - rendered) ** 2).sum(dim=-1)  # [num_rays]
+    return 0.5 * torch.where(is_gray, gray_error, color_error).mean()
+
+
+def color_loss(mode: ColorLossMode, rendered: Tensor, target: Tensor, is_gray: Tensor) -> Tensor:
+    return color_appearance_loss(rendered, target, is_gray) if mode == "luminance" else rgb_loss(rendered, target, is_gray)

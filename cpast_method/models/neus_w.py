@@ -1,0 +1,148 @@
+"""NeuS-W: the paper's backbone (NeuralRecon-W's NeuS with appearance embeddings)."""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Tuple
+
+import torch
+from torch import Tensor, nn
+
+from cpast_method.fields.background_field import BackgroundField, background_distances
+from cpast_method.fields.sdf_field import SDFField
+from cpast_method.losses.color_loss import color_loss
+from cpast_method.losses.eikonal_loss import eikonal_loss
+from cpast_method.model_components.neus_rendering import neus_alphas, weights_from_alphas
+from cpast_method.model_components.neus_sampler import NeuSSampler
+from cpast_method.models.neus_w_config import NeuSWModelConfig
+from cpast_studio.cameras.rays import RayBundle
+from cpast_studio.data.batch import BatchKey
+from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
+from cpast_studio.models.base_model import Model
+from cpast_studio.utils.metrics import psnr
+
+
+class OutputKey:
+    RGB = "rgb"  # [num_rays, 3]
+    ACCUMULATION = "accumulation"  # [num_rays, 1]: foreground opacity
+    DEPTH = "depth"  # [num_rays, 1]
+    NORMAL = "normal"  # [num_rays, 3], world-frame unit normals
+    GRADIENTS = "gradients"  # [num_points, 3]: SDF gradients at the samples (for the eikonal term)
+
+
+class NeuSWModel(Model):
+    config: NeuSWModelConfig
+
+    def populate_modules(self) -> None:
+        config = self.config
+        self.field = SDFField(config.sdf_field, num_images=self.num_train_data)
+        self.sampler = NeuSSampler(config.num_samples, config.num_importance, config.num_upsample_steps)
+        self.background: Optional[BackgroundField] = None
+        if config.background_model == "nerf++":
+            self.background = BackgroundField(
+                config.sdf_field.appearance_embedding_dim, config.background_num_layers, config.background_hidden_dim
+            )
+        self.cos_anneal_ratio = 1.0 if config.cos_anneal_end == 0 else 0.0
+
+    def get_param_groups(self) -> Dict[str, List[nn.Parameter]]:
+        groups = {"fields": list(self.field.parameters())}
+        if self.background is not None:
+            groups["field_background"] = list(self.background.parameters())
+        return groups
+
+    def get_training_callbacks(self, attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
+        def set_cos_anneal(step: int) -> None:
+            self.cos_anneal_ratio = 1.0 if self.config.cos_anneal_end == 0 else min(1.0, step / self.config.cos_anneal_end)
+
+        return [TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_cos_anneal)]
+
+    def _appearance_indices(self, ray_bundle: RayBundle) -> Optional[Tensor]:
+        """Training rays use their photo's embedding; rendering uses the average (as the paper)."""
+        return ray_bundle.camera_indices[:, 0] if self.training else None
+
+    def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
+        origins, directions = ray_bundle.origins, ray_bundle.directions  # [num_rays, 3]
+        nears, fars = self.scene_box.near_far_in_sphere(origins, directions)
+        z_vals = self.sampler.sample_distances(origins, directions, nears, fars, self.field.sdf, perturb=self.training)
+        last_delta = (fars - nears) / self.config.num_samples
+        deltas = torch.cat([z_vals[:, 1:] - z_vals[:, :-1], last_delta], dim=-1)[..., None]  # [r, s, 1]
+        ray_samples = ray_bundle.samples_between(z_vals[..., None], z_vals[..., None] + deltas)
+        outputs = self._render_foreground(ray_samples, self._appearance_indices(ray_bundle))
+        background_rgb = self._render_background(ray_bundle, fars)
+        outputs[OutputKey.RGB] = outputs[OutputKey.RGB] + (1.0 - outputs[OutputKey.ACCUMULATION]) * background_rgb
+        return outputs
+
+    def _render_foreground(self, ray_samples, appearance_indices: Optional[Tensor]) -> Dict[str, Tensor]:
+        num_rays, num_samples = ray_samples.starts.shape[:2]
+        positions = ray_samples.positions().reshape(-1, 3)
+        directions = ray_samples.expanded_directions().reshape(-1, 3)
+        sdf, features, gradients = self.field.sdf_features_gradients(positions, create_graph=self.training)
+        if appearance_indices is not None:
+            appearance_indices = appearance_indices[:, None].expand(-1, num_samples).reshape(-1)
+        rgb = self.field.colors(positions, directions, gradients, features, appearance_indices)
+        alphas = neus_alphas(
+            sdf.reshape(num_rays, num_samples, 1),
+            gradients.reshape(num_rays, num_samples, 3),
+            directions.reshape(num_rays, num_samples, 3),
+            ray_samples.deltas,
+            self.field.inverse_deviation(),
+            self.cos_anneal_ratio,
+        )
+        weights = weights_from_alphas(alphas)  # [r, s, 1]
+        normals = nn.functional.normalize(gradients, dim=-1).reshape(num_rays, num_samples, 3)
+        return {
+            OutputKey.RGB: (weights * rgb.reshape(num_rays, num_samples, 3)).sum(dim=1),
+            OutputKey.ACCUMULATION: weights.sum(dim=1),
+            OutputKey.DEPTH: (weights * ray_samples.mid_distances).sum(dim=1),
+            OutputKey.NORMAL: (weights * normals).sum(dim=1),
+            OutputKey.GRADIENTS: gradients,
+        }
+
+    def _render_background(self, ray_bundle: RayBundle, fars: Tensor) -> Tensor:  # -> [num_rays, 3]
+        if self.background is None:
+            return torch.zeros_like(ray_bundle.origins)
+        num_samples = self.config.num_background_samples
+        edges = background_distances(fars, num_samples, perturb=self.training)  # [r, s + 1]
+        samples = ray_bundle.samples_between(edges[:, :-1, None], edges[:, 1:, None])
+        positions = samples.positions().reshape(-1, 3)
+        directions = samples.expanded_directions().reshape(-1, 3)
+        indices = self._appearance_indices(ray_bundle)
+        if indices is not None:
+            indices = indices[:, None].expand(-1, num_samples).reshape(-1)
+        appearance = self.field.appearance(indices, positions.shape[0])
+        density, rgb = self.background(positions, directions, appearance)
+        alphas = 1.0 - torch.exp(-density.reshape(-1, num_samples, 1) * samples.deltas)
+        weights = weights_from_alphas(alphas)
+        return (weights * rgb.reshape(-1, num_samples, 3)).sum(dim=1)
+
+    def get_metrics_dict(self, outputs, batch) -> Dict[str, Tensor]:
+        return {
+            "psnr": psnr(outputs[OutputKey.RGB].detach(), batch[BatchKey.IMAGE]),
+            "inv_s": self.field.inverse_deviation().detach(),
+        }
+
+    def get_loss_dict(self, outputs, batch, metrics_dict=None) -> Dict[str, Tensor]:
+        losses = {
+            "rgb_loss": color_loss(self.config.color_loss, outputs[OutputKey.RGB], batch[BatchKey.IMAGE], batch[BatchKey.IS_GRAY]),
+        }
+        if self.training and self.config.eikonal_loss_mult > 0:
+            losses["eikonal_loss"] = self.config.eikonal_loss_mult * eikonal_loss(outputs[OutputKey.GRADIENTS])
+        return losses
+
+    def get_image_metrics_and_images(self, outputs, batch) -> Tuple[Dict[str, float], Dict[str, Tensor]]:
+        image = batch[BatchKey.IMAGE]  # [h, w, 3]
+        rendered = outputs[OutputKey.RGB]
+        metrics = {"psnr": float(psnr(rendered, image))}
+        normal_image = (outputs[OutputKey.NORMAL] + 1.0) / 2.0
+        return metrics, {"img": torch.cat([image, rendered], dim=1), "normal": normal_image}
+
+    def surface_functions(self):
+        def sdf_of(positions: Tensor) -> Tensor:
+            return self.field.sdf(positions)
+
+        def rgb_of(positions: Tensor) -> Tensor:
+            # Looking along the inward normal, as a camera facing the surface would.
+            sdf, features, gradients = self.field.sdf_features_gradients(positions, create_graph=False)
+            directions = -nn.functional.normalize(gradients, dim=-1)
+            return self.field.colors(positions, directions, gradients, features, None).detach()
+
+        return sdf_of, rgb_of

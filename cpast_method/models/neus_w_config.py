@@ -1,0 +1,40 @@
+"""Config of the NeuS-W model (torch-free, so building configs stays fast)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from cpast_method.fields.sdf_field_config import SDFFieldConfig
+from cpast_studio.configs.base_config import Target
+from cpast_studio.models.base_model_config import ModelConfig
+
+
+@dataclass
+class NeuSWModelConfig(ModelConfig):
+    """NeuS-W (NeuralRecon-W): NeuS rendering of an SDF field with per-image appearance, inside
+    the scene sphere, and a NeRF++ background outside it."""
+
+    _target: Target = "cpast_method.models.neus_w:NeuSWModel"
+    sdf_field: SDFFieldConfig = field(default_factory=SDFFieldConfig)
+    """The foreground SDF + color field."""
+    num_samples: int = 64
+    """Uniform samples per ray inside the sphere (NeuS: 64)."""
+    num_importance: int = 64
+    """Samples added by up-sampling near the zero level set (NeuS: 64)."""
+    num_upsample_steps: int = 4
+    """Rounds of up-sampling, each twice as sharp (NeuS: 4)."""
+    background_model: Literal["nerf++", "none"] = "nerf++"
+    """What renders outside the scene sphere (sky, far buildings): NeRF++'s inverted sphere, or nothing (black)."""
+    num_background_samples: int = 32
+    """Samples per ray outside the sphere (NeuS: 32)."""
+    background_hidden_dim: int = 128
+    """Width of the background MLP (small: the background only needs to explain the sky)."""
+    background_num_layers: int = 4
+    """Depth of the background MLP."""
+    eikonal_loss_mult: float = 0.1
+    """Weight of the eikonal term (NeuS: 0.1)."""
+    color_loss: Literal["rgb", "luminance"] = "rgb"
+    """'rgb': gray photos as three equal channels (earlier practice); 'luminance': the paper's color appearance embedding loss."""
+    cos_anneal_end: int = 50000
+    """Steps over which NeuS's cosine is annealed from relaxed to exact (NeuS: 50k)."""

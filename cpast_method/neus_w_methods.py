@@ -1,0 +1,94 @@
+"""The NeuS-W methods: `neus-w` (the paper's baseline, GPU-sized) and `neus-w-fast` (hash grid,
+small MLPs: trains on a CPU in minutes)."""
+
+from __future__ import annotations
+
+from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
+from cpast_method.fields.sdf_field_config import SDFFieldConfig
+from cpast_method.models.neus_w_config import NeuSWModelConfig
+from cpast_studio.data.datamanager_config import VanillaDataManagerConfig
+from cpast_studio.engine.optimizers import AdamOptimizerConfig
+from cpast_studio.engine.schedulers import CosineDecaySchedulerConfig
+from cpast_studio.engine.trainer_config import TrainerConfig
+from cpast_studio.pipelines.base_pipeline_config import VanillaPipelineConfig
+from cpast_studio.plugins.registry import MethodSpecification
+
+
+def neus_optimizers(lr: float, max_steps: int, warm_up_end: int) -> dict:
+    """Adam with NeuS's warm-up + cosine schedule for the field and the background."""
+    return {
+        group: {
+            "optimizer": AdamOptimizerConfig(lr=lr),
+            "scheduler": CosineDecaySchedulerConfig(warm_up_end=warm_up_end, max_steps=max_steps),
+        }
+        for group in ("fields", "field_background")
+    }
+
+
+def neus_w_trainer_config(method_name: str = "neus-w") -> TrainerConfig:
+    """The paper's sizes: 8 x 512 SDF MLP, 4 x 256 color MLP, 2048 rays, 100k steps (GPU)."""
+    max_steps = 100_000
+    return TrainerConfig(
+        method_name=method_name,
+        max_num_iterations=max_steps,
+        steps_per_save=5000,
+        mesh_resolution=512,
+        pipeline=VanillaPipelineConfig(
+            datamanager=VanillaDataManagerConfig(
+                dataparser=ColmapDataParserConfig(), train_num_rays_per_batch=2048, eval_num_rays_per_batch=1024
+            ),
+            model=NeuSWModelConfig(sdf_field=SDFFieldConfig()),
+        ),
+        optimizers=neus_optimizers(lr=5e-4, max_steps=max_steps, warm_up_end=5000),
+    )
+
+
+def neus_w_fast_trainer_config(method_name: str = "neus-w-fast") -> TrainerConfig:
+    """The same model on a hash grid with small MLPs and fewer samples: minutes on 2 CPU cores."""
+    max_steps = 1000
+    return TrainerConfig(
+        method_name=method_name,
+        max_num_iterations=max_steps,
+        steps_per_save=250,
+        steps_per_eval_batch=250,
+        mesh_resolution=192,
+        pipeline=VanillaPipelineConfig(
+            datamanager=VanillaDataManagerConfig(
+                dataparser=ColmapDataParserConfig(max_image_size=320),
+                train_num_rays_per_batch=512,
+                eval_num_rays_per_batch=512,
+            ),
+            model=NeuSWModelConfig(
+                sdf_field=SDFFieldConfig(
+                    encoding="hash",
+                    num_layers=2,
+                    hidden_dim=64,
+                    skip_layers=(),
+                    geometric_feature_dim=15,
+                    num_layers_color=2,
+                    hidden_dim_color=64,
+                    appearance_embedding_dim=16,
+                    hash_num_levels=12,
+                    hash_log2_size=17,
+                    hash_max_resolution=512,
+                ),
+                num_samples=32,
+                num_importance=32,
+                num_upsample_steps=2,
+                num_background_samples=16,
+                background_hidden_dim=64,
+                background_num_layers=2,
+                cos_anneal_end=max_steps // 4,
+                eval_num_rays_per_chunk=2048,
+            ),
+        ),
+        optimizers=neus_optimizers(lr=1e-2, max_steps=max_steps, warm_up_end=50),
+    )
+
+
+neus_w = MethodSpecification(
+    config=neus_w_trainer_config(), description="NeuS-W (NeuralRecon-W), the paper's baseline: paper-sized MLPs (GPU)."
+)
+neus_w_fast = MethodSpecification(
+    config=neus_w_fast_trainer_config(), description="NeuS-W on a hash grid with small MLPs: minutes on a CPU."
+)

@@ -1,0 +1,166 @@
+"""Trainer: the training loop, checkpoints, metrics.jsonl and the mesh written at the end."""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+import torch
+
+from cpast_studio.engine.callbacks import TrainingCallbackAttributes, TrainingCallbackLocation
+from cpast_studio.engine.checkpoints import find_checkpoint, load_checkpoint, save_checkpoint
+from cpast_studio.engine.optimizers import Optimizers
+from cpast_studio.engine.trainer_config import TrainerConfig
+from cpast_studio.utils.config_io import save_config
+from cpast_studio.utils.progress import progress_bar
+
+
+def select_device(device_type: str) -> torch.device:
+    if device_type == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device_type)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class Trainer:
+    def __init__(self, config: TrainerConfig):
+        self.config = config
+        self.device = select_device(config.machine.device_type)
+        self.base_dir = config.get_base_dir()
+        self.checkpoint_dir = config.get_checkpoint_dir()
+        self.start_step = 0
+        self.step = 0
+
+    def setup(self) -> None:
+        seed_everything(self.config.machine.seed)
+        self.pipeline = self.config.pipeline.setup(device=self.device, seed=self.config.machine.seed)
+        self.optimizers = Optimizers(self.config.optimizers, self.pipeline.get_param_groups())
+        attributes = TrainingCallbackAttributes(optimizers=self.optimizers, pipeline=self.pipeline)
+        self.callbacks = self.pipeline.get_training_callbacks(attributes)
+        use_scaler = self.config.mixed_precision and self.device.type == "cuda"
+        self.grad_scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
+        if self.config.load_dir is not None:
+            self._load(self.config.load_dir)
+        self.base_dir.mkdir(parents=True, exist_ok=True)
+        save_config(self.config, self.base_dir / "config.yml")
+        self.pipeline.datamanager.train_dataparser_outputs.save_dataparser_transform(self.base_dir / "dataparser_transforms.json")
+        self.viewer = None
+        if self.config.vis == "viewer":
+            from cpast_studio.viewer.viewer import Viewer
+
+            self.viewer = Viewer(self.config.viewer, self.pipeline)
+            print(f"Viewer at {self.viewer.url}")
+
+    def _load(self, load_dir: Path) -> None:
+        payload = load_checkpoint(find_checkpoint(load_dir, self.config.load_step), self.device)
+        self.pipeline.load_state_dict(payload["pipeline"])
+        self.optimizers.load_state_dict(payload["optimizers"], payload.get("schedulers", {}))
+        if payload.get("scalers"):
+            self.grad_scaler.load_state_dict(payload["scalers"])
+        if "rng" in payload:
+            torch.set_rng_state(payload["rng"]["torch"])
+            self.pipeline.datamanager.generator.set_state(payload["rng"]["sampler"])
+        self.start_step = payload["step"] + 1
+
+    def save_checkpoint(self, step: int) -> Path:
+        payload = {
+            "step": step,
+            "pipeline": self.pipeline.state_dict(),
+            **self.optimizers.state_dict(),
+            "scalers": self.grad_scaler.state_dict(),
+            "rng": {"torch": torch.get_rng_state(), "sampler": self.pipeline.datamanager.generator.get_state()},
+        }
+        return save_checkpoint(self.checkpoint_dir, step, payload, self.config.save_only_latest_checkpoint)
+
+    def train_iteration(self, step: int) -> Dict[str, float]:
+        for callback in self.callbacks:
+            callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
+        self.optimizers.zero_grad_all()
+        autocast = self.config.mixed_precision and self.device.type == "cuda"
+        with torch.autocast(device_type=self.device.type, enabled=autocast):
+            _, losses, metrics = self.pipeline.get_train_loss_dict(step)
+            total_loss = sum(losses.values())
+        self.grad_scaler.scale(total_loss).backward()
+        self.optimizers.optimizer_step_all(self.grad_scaler if self.grad_scaler.is_enabled() else None)
+        if self.grad_scaler.is_enabled():
+            self.grad_scaler.update()
+        self.optimizers.scheduler_step_all()
+        for callback in self.callbacks:
+            callback.run_callback_at_location(step, TrainingCallbackLocation.AFTER_TRAIN_ITERATION)
+        values = {name: float(value.detach()) for name, value in losses.items()}
+        values.update({name: float(value.detach()) for name, value in metrics.items()})
+        values["loss"] = float(total_loss.detach())
+        return values
+
+    def train(self) -> None:
+        config = self.config
+        steps = range(self.start_step, config.max_num_iterations)
+        rays_per_step = config.pipeline.datamanager.train_num_rays_per_batch
+        bar = progress_bar(steps, "Training", unit="step", initial=self.start_step, total=config.max_num_iterations)
+        started = time.perf_counter()
+        completed = self.start_step - 1  # the last step whose update finished
+        try:
+            for step in bar:
+                values = self.train_iteration(step)
+                completed = step
+                elapsed = time.perf_counter() - started
+                rays_per_second = rays_per_step * (step + 1 - self.start_step) / max(elapsed, 1e-9)
+                bar.set_postfix(loss=f"{values['loss']:.4f}", rays_s=f"{rays_per_second:,.0f}")
+                if self.viewer is not None:
+                    self.viewer.update(step, config.max_num_iterations, values)
+                if step % config.steps_per_log == 0 or step == config.max_num_iterations - 1:
+                    self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
+                self._maybe_evaluate(step)
+                if step > self.start_step and step % config.steps_per_save == 0:
+                    self.save_checkpoint(step)
+        except KeyboardInterrupt:
+            bar.close()
+            if completed >= self.start_step:
+                print(f"Interrupted: saved {self.save_checkpoint(completed)}")
+            raise
+        finally:
+            if self.viewer is not None:
+                self.viewer.stop()
+        bar.close()
+        if completed >= self.start_step:
+            self.save_checkpoint(completed)
+        self._export_mesh()
+
+    def _maybe_evaluate(self, step: int) -> None:
+        config = self.config
+        if self.pipeline.datamanager.num_eval_images == 0 or step == 0:
+            return
+        if config.steps_per_eval_batch and step % config.steps_per_eval_batch == 0:
+            _, losses, metrics = self.pipeline.get_eval_loss_dict(step)
+            self._log(step, {f"eval/{k}": float(v) for k, v in {**losses, **metrics}.items()})
+        if config.steps_per_eval_image and step % config.steps_per_eval_image == 0:
+            from cpast_studio.utils.images import save_image_tensor
+
+            metrics, images = self.pipeline.get_eval_image_metrics_and_images(step % self.pipeline.datamanager.num_eval_images)
+            for name, image in images.items():
+                save_image_tensor(self.base_dir / "eval" / f"{name}-step-{step:09d}.png", image)
+            self._log(step, {f"eval_image/{k}": v for k, v in metrics.items()})
+        if config.steps_per_eval_all_images and step % config.steps_per_eval_all_images == 0:
+            metrics = self.pipeline.get_average_eval_image_metrics()
+            self._log(step, {f"eval_all/{k}": v for k, v in metrics.items()})
+
+    def _log(self, step: int, values: Dict[str, float]) -> None:
+        with open(self.base_dir / "metrics.jsonl", "a", encoding="utf-8") as file:
+            file.write(json.dumps({"step": step, **values}) + "\n")
+
+    def _export_mesh(self) -> None:
+        if self.config.mesh_resolution <= 0 or self.pipeline.model.surface_functions() is None:
+            return
+        from cpast_studio.exporter.export_mesh import export_surface_mesh
+
+        path = export_surface_mesh(self.pipeline, self.base_dir / "mesh.ply", self.config.mesh_resolution)
+        print(f"Mesh written to {path}")

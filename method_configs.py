@@ -1,0 +1,8 @@
+"""The methods this project registers (entry-point group `nerfstudio.method_configs`).
+
+Only specifications are listed here; each method's config lives next to its code.
+"""
+
+from cpast_method.neus_w_methods import neus_w, neus_w_fast
+
+__all__ = ["neus_w", "neus_w_fast"]

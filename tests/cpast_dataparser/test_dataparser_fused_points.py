@@ -1,0 +1,93 @@
+"""fused.ply (header-driven PLY reader) and fused.ply.vis parsing, with their error cases."""
+
+import time
+
+import numpy as np
+import pytest
+
+from colmap_scene import ply_bytes, vis_bytes
+from cpast_dataparser.fused_points import read_fused_ply, read_visibility
+from cpast_studio.utils.errors import CpastUserError
+
+RNG = np.random.default_rng(0)
+POSITIONS = RNG.normal(0, 1, (50, 3)).astype(np.float32).astype(np.float64)
+COLORS = RNG.integers(0, 256, (50, 3)).astype(np.uint8)
+
+
+@pytest.mark.parametrize("fmt", ["binary_little_endian", "binary_big_endian", "ascii"])
+@pytest.mark.parametrize("order", [None, [6, 7, 8, 3, 4, 5, 2, 0, 1]], ids=["colmap_order", "shuffled"])
+def test_ply_formats_and_property_orders(tmp_path, fmt, order):
+    path = tmp_path / "fused.ply"
+    path.write_bytes(ply_bytes(POSITIONS, COLORS, fmt, order))
+    points = read_fused_ply(path)
+    np.testing.assert_allclose(points.positions, POSITIONS, atol=1e-6)
+    assert np.array_equal(points.colors, COLORS)
+
+
+def test_ply_double_coordinates_without_colors(tmp_path):
+    header = b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty double x\nproperty double y\nproperty double z\nend_header\n"
+    path = tmp_path / "p.ply"
+    path.write_bytes(header + np.array([[1, 2, 3], [4, 5, 6]], "<f8").tobytes())
+    points = read_fused_ply(path)
+    assert points.positions.tolist() == [[1, 2, 3], [4, 5, 6]] and points.colors.shape == (2, 3)
+
+
+@pytest.mark.parametrize("problem", ["nan", "inf", "truncated", "not_ply"])
+def test_ply_errors_name_the_file(tmp_path, problem):
+    positions = POSITIONS.copy()
+    if problem in ("nan", "inf"):
+        positions[7, 1] = np.nan if problem == "nan" else np.inf
+    content = ply_bytes(positions, COLORS)
+    content = content[:-10] if problem == "truncated" else content
+    content = b"solid stl\n" + content if problem == "not_ply" else content
+    path = tmp_path / "fused.ply"
+    path.write_bytes(content)
+    with pytest.raises(CpastUserError, match="fused.ply"):
+        read_fused_ply(path)
+
+
+def test_vis_parsing(tmp_path):
+    visible = [[0, 2], [], [1], [2, 1, 0]]
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(vis_bytes(visible))
+    visibility = read_visibility(path, num_points=4, num_images=3)
+    assert visibility.points.tolist() == [0, 0, 2, 3, 3, 3]
+    assert visibility.image_indices.tolist() == [0, 2, 1, 2, 1, 0]
+
+
+@pytest.mark.parametrize(
+    "content, num_points, message",
+    [
+        (vis_bytes([[0, 1], [1]])[:-4], 2, "truncated"),  # last index cut off
+        (vis_bytes([[0, 1], [1]])[:-2], 2, "truncated"),  # not a whole word
+        (vis_bytes([[0, 1], [1]])[:5], 2, "truncated"),  # not even the count
+        (vis_bytes([[0, 1], [1]]), 3, "PLY"),  # count mismatches the PLY
+        (vis_bytes([[0, 1], [1]]) + b"\0\0\0\0", 2, "extra"),
+        (vis_bytes([[0, 7]]), 1, "out of range"),
+    ],
+    ids=["cut_index", "cut_word", "no_header", "count_mismatch", "extra_words", "index_out_of_range"],
+)
+def test_vis_errors_name_the_file(tmp_path, content, num_points, message):
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(content)
+    with pytest.raises(CpastUserError, match=f"fused.ply.vis.*{message}"):
+        read_visibility(path, num_points=num_points, num_images=3)
+
+
+def test_vis_of_a_million_points_parses_fast(tmp_path):
+    rng = np.random.default_rng(1)
+    num_points = 1_000_000
+    counts = rng.integers(1, 8, num_points).astype(np.uint32)
+    indices = rng.integers(0, 300, int(counts.sum())).astype(np.uint32)
+    words = np.empty(num_points + len(indices), np.uint32)
+    count_positions = np.concatenate([[0], np.cumsum(counts[:-1].astype(np.int64) + 1)])
+    is_index = np.ones(len(words), bool)
+    is_index[count_positions] = False
+    words[count_positions], words[is_index] = counts, indices
+    path = tmp_path / "big.vis"
+    path.write_bytes(np.uint64(num_points).tobytes() + words.tobytes())
+    start = time.perf_counter()
+    visibility = read_visibility(path, num_points, 300)
+    assert time.perf_counter() - start < 2.0
+    assert np.array_equal(visibility.image_indices, indices)
+    assert np.array_equal(np.bincount(visibility.points, minlength=num_points), counts)

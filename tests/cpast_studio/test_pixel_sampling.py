@@ -1,0 +1,35 @@
+"""The datamanager's pixel table and sampler: masked pixels are never drawn."""
+
+import numpy as np
+import torch
+
+from cpast_studio.data.image_dataset import LoadedImage, PixelTable
+from cpast_studio.data.pixel_sampler import PixelSampler
+
+
+def _image(height, width, masked_rows, value):
+    rgb = np.full((height, width, 3), value, dtype=np.uint8)
+    valid = np.ones((height, width), dtype=bool)
+    valid[masked_rows] = False
+    rgb[~valid] = 255  # masked pixels carry a value that must never show up in a batch
+    return LoadedImage(rgb=rgb, valid=valid)
+
+
+def test_masked_pixels_are_never_sampled(tmp_path):
+    images = [_image(6, 5, slice(0, 3), 10), _image(4, 7, slice(1, 2), 20)]
+    table = PixelTable.from_images(images, [tmp_path / "a.png", tmp_path / "b.png"])
+    assert len(table) == 3 * 5 + 3 * 7
+    sampler = PixelSampler(table, num_rays_per_batch=4096)
+    indices = sampler.sample_indices(torch.Generator().manual_seed(0))
+    assert not torch.any(table.rgb[indices] == 255)
+    first = table.image_index[indices] == 0
+    assert torch.all(table.xy[indices][first][:, 1] >= 3.5)  # rows 0-2 of image 0 are masked
+    second = ~first
+    assert not torch.any(table.xy[indices][second][:, 1] == 1.5)  # row 1 of image 1 is masked
+    assert first.any() and second.any()
+
+
+def test_pixel_centers_follow_colmap_convention(tmp_path):
+    table = PixelTable.from_images([_image(2, 3, slice(0, 0), 0)], [tmp_path / "a.png"])
+    assert table.xy[0].tolist() == [0.5, 0.5]
+    assert table.xy[-1].tolist() == [2.5, 1.5]

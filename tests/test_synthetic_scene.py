@@ -1,0 +1,197 @@
+"""Checks of the shipped synthetic demo scene `examples/theater/` and of its generator.
+
+The scene is read the way the pipeline reads a COLMAP workspace: pycolmap for
+the binary model, numpy for fused.ply(.vis), OpenCV for photos and masks.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2  # noqa: F401  (cv2 before pycolmap: pycolmap 4.2.1 first breaks PNG writes)
+import numpy as np
+import pycolmap
+import pytest
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+SCENE = REPO / "examples" / "theater"
+GENERATOR = REPO / "examples" / "make_synthetic_scene.py"
+PLY_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"),
+                      ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+
+
+def read_image(path, flags=cv2.IMREAD_UNCHANGED):
+    """cv2.imread that also works for non-ASCII file names."""
+    return cv2.imdecode(np.fromfile(str(path), dtype=np.uint8), flags)
+
+
+def read_fused_ply(path):
+    raw = Path(path).read_bytes()
+    end = raw.index(b"end_header\n") + len(b"end_header\n")
+    header = raw[:end].decode("ascii")
+    assert "format binary_little_endian 1.0" in header
+    properties = [line.split()[1:] for line in header.splitlines() if line.startswith("property")]
+    expected = [["float", n] for n in ("x", "y", "z", "nx", "ny", "nz")]
+    expected += [["uchar", c] for c in ("red", "green", "blue")]
+    assert properties == expected
+    count = int(next(line for line in header.splitlines() if line.startswith("element vertex")).split()[-1])
+    vertices = np.frombuffer(raw[end:], dtype=PLY_DTYPE)
+    assert len(vertices) == count
+    return vertices
+
+
+def read_fused_vis(path):
+    """List of image-position arrays, one per fused point (COLMAP's binary .vis layout)."""
+    raw = Path(path).read_bytes()
+    count = int(np.frombuffer(raw[:8], dtype="<u8")[0])
+    values = np.frombuffer(raw[8:], dtype="<u4")
+    lists, cursor = [], 0
+    while cursor < len(values):
+        n = int(values[cursor])
+        lists.append(values[cursor + 1: cursor + 1 + n])
+        cursor += n + 1
+    assert cursor == len(values)
+    assert len(lists) == count
+    return lists
+
+
+def project(reconstruction, image, points):
+    """Pixels [num, 2] of world points [num, 3] in an image, and whether they are in front of it."""
+    cam = points @ image.cam_from_world().rotation.matrix().T + image.cam_from_world().translation
+    camera = reconstruction.cameras[image.camera_id]
+    return camera.img_from_cam(cam, check_cheirality=False), cam[:, 2] > 0
+
+
+@pytest.fixture(scope="module")
+def reconstruction():
+    return pycolmap.Reconstruction(str(SCENE / "sparse" / "0"))
+
+
+@pytest.fixture(scope="module")
+def metadata():
+    return json.loads((SCENE / "scene.json").read_text(encoding="utf-8"))
+
+
+def test_sparse_model_has_expected_counts(reconstruction, metadata):
+    image_files = sorted(p.name for p in (SCENE / "images").iterdir())
+    assert reconstruction.num_images() == reconstruction.num_reg_images() == len(image_files) == 40
+    assert reconstruction.num_cameras() == 40  # one camera per photo
+    assert sorted(im.name for im in reconstruction.images.values()) == image_files
+    assert 1000 <= reconstruction.num_points3D() <= 3000
+    models = {camera.model.name for camera in reconstruction.cameras.values()}
+    assert models == {"PINHOLE", "SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"}
+    assert any(not name.isascii() for name in image_files)
+    assert any(" " in name for name in image_files)
+    assert len(metadata["images"]) == 40
+
+
+def test_sparse_points_reproject_onto_their_observations(reconstruction):
+    errors = []
+    for point3d_id, point in reconstruction.points3D.items():
+        assert point.track.length() >= 2
+        for element in point.track.elements:
+            image = reconstruction.images[element.image_id]
+            observation = image.points2D[element.point2D_idx]
+            assert observation.point3D_id == point3d_id
+            pixel, in_front = project(reconstruction, image, point.xyz[None])
+            assert in_front[0]
+            errors.append(np.linalg.norm(pixel[0] - observation.xy))
+    assert max(errors) < 1.5
+    assert 0.2 < np.mean(errors) < 1.0  # real, sub-pixel noise
+
+
+def test_photos_match_their_cameras(reconstruction, metadata):
+    for image in reconstruction.images.values():
+        photo = read_image(SCENE / "images" / image.name)
+        camera = reconstruction.cameras[image.camera_id]
+        assert photo is not None, image.name
+        assert photo.shape[:2] == (camera.height, camera.width)
+        assert 160 <= max(photo.shape[:2]) <= 320
+    assert {Path(im["name"]).suffix for im in metadata["images"]} == {".jpg", ".png"}
+
+
+def test_photo_modes(metadata):
+    names = [im["name"] for im in metadata["images"]]
+    assert len(metadata["color_images"]) <= 0.15 * len(names)
+    assert 1 <= len(metadata["color_images_showing_signature"]) <= 3
+    for name in metadata["gray_images"]:
+        assert read_image(SCENE / "images" / name).ndim == 2
+    for name in metadata["gray_as_rgb_images"]:
+        photo = read_image(SCENE / "images" / name).astype(int)
+        assert photo.ndim == 3 and np.abs(photo - photo[..., :1]).max() <= 8  # JPEG may leak a little chroma
+    for name in metadata["sepia_images"] + metadata["color_images"]:
+        photo = read_image(SCENE / "images" / name).astype(int)
+        assert photo.ndim == 3 and np.abs(photo - photo[..., :1]).mean() > 5
+
+
+def test_fused_cloud_and_visibility(reconstruction):
+    vertices = read_fused_ply(SCENE / "dense" / "fused.ply")
+    vis = read_fused_vis(SCENE / "dense" / "fused.ply.vis")
+    assert 30000 <= len(vertices) <= 60000
+    assert len(vis) == len(vertices)
+    num_registered = len(reconstruction.reg_image_ids())
+    assert all(len(v) >= 2 and v.max() < num_registered for v in vis)
+    normals = np.stack([vertices["nx"], vertices["ny"], vertices["nz"]], axis=1)
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-3)
+
+
+def test_dense_points_project_into_the_images_that_see_them(reconstruction):
+    vertices = read_fused_ply(SCENE / "dense" / "fused.ply")
+    vis = read_fused_vis(SCENE / "dense" / "fused.ply.vis")
+    points = np.stack([vertices["x"], vertices["y"], vertices["z"]], axis=1).astype(np.float64)
+    images_by_position = [reconstruction.images[i] for i in sorted(reconstruction.reg_image_ids())]
+    sample = np.random.default_rng(0).choice(len(points), 500, replace=False)
+    for index in sample:
+        for position in vis[index]:
+            image = images_by_position[position]
+            camera = reconstruction.cameras[image.camera_id]
+            pixel, in_front = project(reconstruction, image, points[index][None])
+            assert in_front[0]
+            assert -0.5 <= pixel[0, 0] <= camera.width + 0.5 and -0.5 <= pixel[0, 1] <= camera.height + 0.5
+
+
+def test_masks(metadata):
+    masks = sorted((SCENE / "masks").iterdir())
+    assert len(masks) >= 0.15 * len(metadata["images"])
+    assert sorted(m.name for m in masks) == sorted(f"{name}.png" for name in metadata["masked_images"])
+    for mask_path in masks:
+        mask = read_image(mask_path)
+        photo = read_image(SCENE / "images" / mask_path.name[: -len(".png")])
+        assert mask.dtype == np.uint8 and mask.ndim == 2
+        assert mask.shape == photo.shape[:2]
+        assert set(np.unique(mask)) == {0, 255}
+        assert (mask == 255).mean() > 0.5
+
+
+def test_ground_truth_mesh(metadata):
+    mesh = trimesh.load(SCENE / "gt_mesh.ply", process=False)
+    colors = np.asarray(mesh.visual.vertex_colors)[:, :3].astype(int)
+    assert len(colors) == len(mesh.vertices) > 1000
+    strongly_red = (colors[:, 0] > 150) & (colors[:, 1] < 70) & (colors[:, 2] < 70)
+    assert strongly_red.sum() > 200  # the terracotta dome
+    extent = mesh.bounds[1] - mesh.bounds[0]
+    assert metadata["building_width"] < np.linalg.norm(extent) < 10 * metadata["building_width"]
+
+
+def test_world_frame_is_not_canonical(reconstruction, metadata):
+    centroid = np.mean([p.xyz for p in reconstruction.points3D.values()], axis=0)
+    assert np.linalg.norm(centroid) > 2 * metadata["building_width"]
+    up = np.asarray(metadata["world_transform"]["up_direction_world"])
+    assert abs(up[2]) < 0.99
+
+
+def test_generator_runs_with_other_options(tmp_path):
+    output = tmp_path / "chapel"
+    command = [sys.executable, str(GENERATOR), "--output", str(output), "--scene", "chapel", "--seed", "3",
+               "--num-views", "6", "--dense-points", "1500", "--sparse-points", "200", "--supersample", "1"]
+    subprocess.run(command, check=True, capture_output=True, timeout=120)
+    reconstruction = pycolmap.Reconstruction(str(output / "sparse" / "0"))
+    assert reconstruction.num_images() == 6 and reconstruction.num_points3D() > 100
+    vertices = read_fused_ply(output / "dense" / "fused.ply")
+    assert len(read_fused_vis(output / "dense" / "fused.ply.vis")) == len(vertices) > 1000
+    metadata = json.loads((output / "scene.json").read_text(encoding="utf-8"))
+    assert metadata["scene"] == "chapel" and metadata["seed"] == 3
+    assert len(list((output / "images").iterdir())) == 6
+    assert trimesh.load(output / "gt_mesh.ply", process=False).visual.vertex_colors is not None
