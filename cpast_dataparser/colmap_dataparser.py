@@ -67,6 +67,7 @@ class ColmapDataParser(DataParser):
             MetadataKey.IS_GRAY: torch.as_tensor(scene.is_gray[selected]),
             MetadataKey.SPARSE_POINTS: scene.sparse_points.for_images(selected),
         }
+        metadata[MetadataKey.DENSE_POINTS_PATH] = Path(self.config.data) / self.config.dense_points_path
         if scene.dense_points is not None:
             metadata[MetadataKey.DENSE_POINTS] = scene.dense_points.for_images(selected)
         return DataparserOutputs(

@@ -1,5 +1,5 @@
-"""The NeuS-W methods: `neus-w` (the paper's baseline, GPU-sized) and `neus-w-fast` (hash grid,
-small MLPs: trains on a CPU in minutes)."""
+"""The NeuS-W methods: `neus-w` (the paper's baseline, GPU-sized), `neus-w-fast` (hash grid,
+small MLPs: trains on a CPU in minutes), and plain `neus` (the same without appearance embeddings)."""
 
 from __future__ import annotations
 
@@ -86,6 +86,14 @@ def neus_w_fast_trainer_config(method_name: str = "neus-w-fast") -> TrainerConfi
     )
 
 
+def neus_trainer_config(method_name: str = "neus") -> TrainerConfig:
+    """Plain NeuS: one appearance for all photos (no per-image embedding), CPU-sized."""
+    config = neus_w_fast_trainer_config(method_name)
+    config.pipeline.model.sdf_field.appearance_embedding_dim = 0
+    return config
+
+
+neus = MethodSpecification(config=neus_trainer_config(), description="NeuS (no per-image appearance) on a hash grid: CPU-sized.")
 neus_w = MethodSpecification(
     config=neus_w_trainer_config(), description="NeuS-W (NeuralRecon-W), the paper's baseline: paper-sized MLPs (GPU)."
 )

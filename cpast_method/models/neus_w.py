@@ -11,13 +11,16 @@ from cpast_method.fields.background_field import BackgroundField, background_dis
 from cpast_method.fields.sdf_field import SDFField
 from cpast_method.losses.color_loss import color_loss
 from cpast_method.losses.eikonal_loss import eikonal_loss
+from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_method.model_components.neus_rendering import neus_alphas, weights_from_alphas
 from cpast_method.model_components.neus_sampler import NeuSSampler
 from cpast_method.models.neus_w_config import NeuSWModelConfig
 from cpast_studio.cameras.rays import RayBundle
 from cpast_studio.data.batch import BatchKey
+from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
 from cpast_studio.models.base_model import Model
+from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.metrics import psnr
 
 
@@ -42,9 +45,27 @@ class NeuSWModel(Model):
                 config.sdf_field.appearance_embedding_dim, config.background_num_layers, config.background_hidden_dim
             )
         self.cos_anneal_ratio = 1.0 if config.cos_anneal_end == 0 else 0.0
+        self.geometry_loss = self._build_geometry_loss()
+
+    def _build_geometry_loss(self) -> Optional[PointCloudSDFLoss]:
+        if self.config.geometry_loss == "none":
+            return None
+        key = MetadataKey.DENSE_POINTS if self.config.geometry_loss == "dense" else MetadataKey.SPARSE_POINTS
+        points = self.metadata.get(key)
+        if points is None:
+            where = self.metadata.get(MetadataKey.DENSE_POINTS_PATH, "dense/fused.ply")
+            raise CpastUserError(
+                f"{where}: not found; --pipeline.model.geometry-loss dense needs the dense points "
+                "(fused.ply and fused.ply.vis from COLMAP's stereo fusion); use --pipeline.model.geometry-loss sparse without them"
+            )
+        return PointCloudSDFLoss(
+            points, self.config.geometry_loss_mult, self.config.geometry_loss_num_points, self.config.geometry_loss_learnable
+        )
 
     def get_param_groups(self) -> Dict[str, List[nn.Parameter]]:
         groups = {"fields": list(self.field.parameters())}
+        if self.geometry_loss is not None:
+            groups["fields"] += list(self.geometry_loss.parameters())
         if self.background is not None:
             groups["field_background"] = list(self.background.parameters())
         return groups
@@ -126,6 +147,8 @@ class NeuSWModel(Model):
         }
         if self.training and self.config.eikonal_loss_mult > 0:
             losses["eikonal_loss"] = self.config.eikonal_loss_mult * eikonal_loss(outputs[OutputKey.GRADIENTS])
+        if self.training and self.geometry_loss is not None:
+            losses["geometry_loss"] = self.geometry_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
         return losses
 
     def get_image_metrics_and_images(self, outputs, batch) -> Tuple[Dict[str, float], Dict[str, Tensor]]:

@@ -36,5 +36,13 @@ class NeuSWModelConfig(ModelConfig):
     """Weight of the eikonal term (NeuS: 0.1)."""
     color_loss: Literal["rgb", "luminance"] = "rgb"
     """'rgb': gray photos as three equal channels (earlier practice); 'luminance': the paper's color appearance embedding loss."""
+    geometry_loss: Literal["none", "sparse", "dense"] = "none"
+    """The paper's geometry loss on the points seen by one image of the batch: none, the sparse SfM points, or the dense fused points."""
+    geometry_loss_mult: float = 0.1
+    """lambda of the geometry loss (the paper: 0.1)."""
+    geometry_loss_num_points: int = 4096
+    """Points of the chosen image used per step (a random subset: cost stays bounded)."""
+    geometry_loss_learnable: bool = False
+    """Learn lambda (uncertainty weighting, starting at geometry-loss-mult) instead of keeping it fixed."""
     cos_anneal_end: int = 50000
     """Steps over which NeuS's cosine is annealed from relaxed to exact (NeuS: 50k)."""

@@ -25,6 +25,7 @@ class MetadataKey:
 
     IS_GRAY = "is_gray"  # bool [num_images]: photo carries no scene color (gray or toned print)
     DENSE_POINTS = "dense_points"  # VisiblePointCloud from fused.ply + fused.ply.vis
+    DENSE_POINTS_PATH = "dense_points_path"  # Path where the dense points are (or were looked for)
     SPARSE_POINTS = "sparse_points"  # VisiblePointCloud from points3D and their tracks
 
 

@@ -1,0 +1,28 @@
+"""The cpast methods: NeuS-W + the dense geometry loss + the color appearance embedding loss.
+
+`cpast` has the paper's settings (GPU); `cpast-fast` the same losses on `neus-w-fast` (CPU).
+"""
+
+from __future__ import annotations
+
+from cpast_method.neus_w_methods import neus_w_fast_trainer_config, neus_w_trainer_config
+from cpast_studio.engine.trainer_config import TrainerConfig
+from cpast_studio.plugins.registry import MethodSpecification
+
+
+def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
+    model = config.pipeline.model
+    model.geometry_loss = "dense"
+    model.geometry_loss_mult = 0.1  # the paper's lambda
+    model.color_loss = "luminance"
+    return config
+
+
+cpast = MethodSpecification(
+    config=with_cpast_losses(neus_w_trainer_config("cpast")),
+    description="cpast, the paper's settings: NeuS-W + dense geometry loss + color appearance loss (GPU).",
+)
+cpast_fast = MethodSpecification(
+    config=with_cpast_losses(neus_w_fast_trainer_config("cpast-fast")),
+    description="cpast on a hash grid with small MLPs: a colored mesh in minutes on a CPU.",
+)

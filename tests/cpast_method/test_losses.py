@@ -1,0 +1,82 @@
+"""The paper's two losses as standalone modules, and the eikonal term."""
+
+import numpy as np
+import pytest
+import torch
+
+from cpast_method.losses.color_loss import color_appearance_loss, color_loss, luminance, rgb_loss
+from cpast_method.losses.eikonal_loss import eikonal_loss
+from cpast_method.losses.geometry_loss import PointCloudSDFLoss
+from cpast_studio.data.point_cloud import VisiblePointCloud
+
+
+def test_luminance_uses_rec709_weights():
+    assert luminance(torch.tensor([1.0, 0.0, 0.0])).item() == pytest.approx(0.2126)
+    assert luminance(torch.tensor([0.0, 1.0, 0.0])).item() == pytest.approx(0.7152)
+    assert luminance(torch.tensor([0.0, 0.0, 1.0])).item() == pytest.approx(0.0722)
+
+
+def test_color_appearance_loss_lets_gray_photos_see_a_red_surface_as_its_luminance():
+    red = torch.tensor([[0.8, 0.1, 0.1]])
+    gray_photo_of_red = luminance(red)[:, None].expand(-1, 3)  # what a gray photo records
+    is_gray = torch.tensor([True])
+    # The luminance loss is satisfied by the red rendering; the old RGB loss forces it to gray.
+    assert color_appearance_loss(red, gray_photo_of_red, is_gray).item() == pytest.approx(0.0, abs=1e-12)
+    assert rgb_loss(red, gray_photo_of_red, is_gray).item() > 0.1
+    # Color photos are compared on all three channels: 1/2 |C - C'|^2.
+    target = torch.tensor([[0.7, 0.2, 0.1]])
+    expected = 0.5 * ((red - target) ** 2).sum()
+    assert color_appearance_loss(red, target, torch.tensor([False])).item() == pytest.approx(expected.item())
+
+
+def test_color_loss_mode_switch_and_gray_term():
+    rendered = torch.tensor([[0.5, 0.5, 0.5], [0.2, 0.4, 0.6]])
+    target = torch.tensor([[0.3, 0.3, 0.3], [0.2, 0.4, 0.6]])
+    is_gray = torch.tensor([True, False])
+    gray_term = 0.5 * (0.3 - 0.5) ** 2
+    assert color_loss("luminance", rendered, target, is_gray).item() == pytest.approx(gray_term / 2)
+    assert color_loss("rgb", rendered, target, is_gray).item() == pytest.approx(0.5 * 3 * 0.2**2 / 2)
+
+
+def test_eikonal_loss_is_zero_for_unit_gradients():
+    unit = torch.nn.functional.normalize(torch.randn(100, 3), dim=-1)
+    assert eikonal_loss(unit).item() == pytest.approx(0.0, abs=1e-10)
+    assert eikonal_loss(2 * unit).item() == pytest.approx(1.0)
+
+
+def _two_image_cloud():
+    positions = np.array([[0.5, 0, 0], [0, 0.5, 0], [0, 0, 0.9], [0, 0, -0.9]], dtype=np.float32)
+    return VisiblePointCloud.from_lists(positions, np.zeros((4, 3), np.uint8), [np.array([0, 1]), np.array([2, 3])])
+
+
+def sphere_sdf(positions):
+    return positions.norm(dim=-1, keepdim=True) - 0.5
+
+
+def test_geometry_loss_uses_the_points_visible_from_one_image_of_the_batch():
+    loss = PointCloudSDFLoss(_two_image_cloud(), weight=0.1, num_points=10)
+    # A batch of rays all from image 0: its points lie on the sphere -> zero loss.
+    assert loss(sphere_sdf, torch.zeros(8, dtype=torch.long)).item() == pytest.approx(0.0, abs=1e-7)
+    # All from image 1: |0.9 - 0.5| each, times lambda.
+    assert loss(sphere_sdf, torch.ones(8, dtype=torch.long)).item() == pytest.approx(0.1 * 0.4)
+
+
+def test_geometry_loss_subsamples_and_its_gradient_pulls_the_surface_to_the_points():
+    positions = np.random.default_rng(0).normal(size=(500, 3)).astype(np.float32)
+    positions = 0.7 * positions / np.linalg.norm(positions, axis=1, keepdims=True)
+    cloud = VisiblePointCloud.from_lists(positions, np.zeros((500, 3), np.uint8), [np.arange(500)])
+    loss = PointCloudSDFLoss(cloud, weight=0.1, num_points=64)
+    assert loss.sample_points(torch.zeros(4, dtype=torch.long)).shape == (64, 3)
+    radius = torch.tensor(0.5, requires_grad=True)
+    value = loss(lambda x: x.norm(dim=-1, keepdim=True) - radius, torch.zeros(4, dtype=torch.long))
+    value.backward()
+    assert radius.grad.item() < 0  # growing the sphere towards the points lowers the loss
+
+
+def test_learnable_weight_starts_at_lambda_and_is_trained():
+    loss = PointCloudSDFLoss(_two_image_cloud(), weight=0.1, learnable_weight=True)
+    assert loss.current_weight().item() == pytest.approx(0.1)
+    assert [name for name, _ in loss.named_parameters()] == ["log_sigma"]
+    value = loss(sphere_sdf, torch.ones(2, dtype=torch.long))
+    value.backward()
+    assert loss.log_sigma.grad is not None

@@ -1,0 +1,85 @@
+"""The registered methods, and the losses switched on in each SDF method by flags alone."""
+
+import pytest
+import torch
+import tyro
+
+from cpast_method.losses.geometry_loss import PointCloudSDFLoss
+from cpast_studio.cameras.rays import RayBundle
+from cpast_studio.data.batch import BatchKey
+from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
+from cpast_studio.data.point_cloud import VisiblePointCloud
+from cpast_studio.data.scene_box import SceneBox
+from cpast_studio.plugins.registry import discover_dataparsers, discover_methods
+from cpast_studio.utils.errors import CpastUserError
+
+SDF_METHODS = ["neus", "neus-w", "neus-w-fast"]
+
+
+def test_methods_and_dataparser_are_discovered_through_entry_points():
+    methods = discover_methods()
+    assert {"cpast", "cpast-fast", "neus", "neus-w", "neus-w-fast"} <= set(methods)
+    assert "colmap" in discover_dataparsers()
+
+
+def test_cpast_has_the_papers_settings():
+    config = discover_methods()["cpast"].config
+    model = config.pipeline.model
+    assert (model.sdf_field.num_layers, model.sdf_field.hidden_dim) == (8, 512)
+    assert (model.sdf_field.num_layers_color, model.sdf_field.hidden_dim_color) == (4, 256)
+    assert config.max_num_iterations == 100_000
+    assert config.pipeline.datamanager.train_num_rays_per_batch == 2048
+    assert (model.geometry_loss, model.geometry_loss_mult, model.color_loss) == ("dense", 0.1, "luminance")
+    fast = discover_methods()["cpast-fast"].config.pipeline.model
+    assert (fast.geometry_loss, fast.color_loss, fast.sdf_field.encoding) == ("dense", "luminance", "hash")
+
+
+def _model_from_flags(method, flags, metadata):
+    spec = discover_methods()[method]
+    config = tyro.cli(type(spec.config), default=spec.config, args=flags)
+    model_config = config.pipeline.model
+    if model_config.sdf_field.encoding == "frequency":  # keep the paper-sized MLPs small in tests
+        model_config.sdf_field.num_layers, model_config.sdf_field.hidden_dim = 3, 32
+        model_config.sdf_field.skip_layers = ()
+    model_config.num_samples = model_config.num_importance = 8
+    return model_config.setup(scene_box=SceneBox(torch.tensor([[-1.0] * 3, [1.0] * 3])), num_train_data=2, metadata=metadata)
+
+
+def _metadata():
+    cloud = VisiblePointCloud.from_lists(torch.rand(20, 3).numpy() - 0.5, torch.zeros(20, 3, dtype=torch.uint8).numpy(), [range(10), range(10, 20)])
+    return {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud}
+
+
+def _losses(model):
+    torch.manual_seed(0)
+    origins = torch.tensor([[0.0, 0.0, -2.0]]).repeat(4, 1)
+    rays = RayBundle(origins, torch.tensor([[0.0, 0.0, 1.0]]).repeat(4, 1), torch.tensor([[0], [1], [0], [1]]))
+    batch = {BatchKey.IMAGE: torch.rand(4, 3), BatchKey.IS_GRAY: torch.tensor([True, False, True, True]), BatchKey.IMAGE_INDEX: rays.camera_indices[:, 0]}
+    model.train()
+    return model.get_loss_dict(model(rays), batch)
+
+
+@pytest.mark.parametrize("method", SDF_METHODS)
+def test_both_losses_plug_into_every_sdf_method_by_flags(method):
+    flags = ["--pipeline.model.geometry-loss", "dense", "--pipeline.model.color-loss", "luminance"]
+    model = _model_from_flags(method, flags, _metadata())
+    assert isinstance(model.geometry_loss, PointCloudSDFLoss)
+    losses = _losses(model)
+    assert {"rgb_loss", "eikonal_loss", "geometry_loss"} <= set(losses)
+    assert model.config.color_loss == "luminance"
+    sum(losses.values()).backward()  # the geometry loss reaches the SDF network's weights
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.field.sdf_network.parameters())
+
+
+@pytest.mark.parametrize("method", SDF_METHODS)
+def test_losses_are_off_unless_asked(method):
+    model = _model_from_flags(method, [], _metadata())
+    assert model.geometry_loss is None and "geometry_loss" not in _losses(model)
+
+
+def test_dense_geometry_loss_without_dense_points_names_what_is_missing():
+    metadata = {MetadataKey.SPARSE_POINTS: _metadata()[MetadataKey.SPARSE_POINTS], MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply"}
+    with pytest.raises(CpastUserError, match=r"theater/dense/fused.ply: not found.*fused.ply.vis"):
+        _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "dense"], metadata)
+    model = _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "sparse"], metadata)
+    assert "geometry_loss" in _losses(model)
