@@ -62,7 +62,8 @@ class ColmapDataParser(DataParser):
 
     def _generate_dataparser_outputs(self, split: Split) -> DataparserOutputs:
         scene = self._load_scene()
-        selected = image_selection.split_positions(len(scene.names), scene.eval_positions, split, str(self.config.data))
+        train_subset = image_selection.train_subset_positions(scene.names, self.config.train_image_names, str(self.config.data))
+        selected = image_selection.split_positions(len(scene.names), scene.eval_positions, split, str(self.config.data), train_subset)
         metadata = {
             MetadataKey.IS_GRAY: torch.as_tensor(scene.is_gray[selected]),
             MetadataKey.SPARSE_POINTS: scene.sparse_points.for_images(selected),

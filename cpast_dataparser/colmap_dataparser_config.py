@@ -37,6 +37,8 @@ class ColmapDataParserConfig(DataParserConfig):
     """Images to treat as color whatever the detector says (COLMAP image names); empty trusts the detector."""
     eval_image_names: List[str] = field(default_factory=list)
     """Images held out for evaluation (COLMAP image names); empty uses eval_every_n."""
+    train_image_names: List[str] = field(default_factory=list)
+    """Train on these images only (COLMAP image names; e.g. a 10-view subset); empty trains on every non-eval image."""
     eval_every_n: int = 0
     """Every n-th image (from the first) is an eval image; 0 trains on all, as archival photo sets are too small to spare views."""
     scene_center: Optional[Tuple[float, float, float]] = None

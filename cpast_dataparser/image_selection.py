@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import List, Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -31,13 +31,25 @@ def eval_positions(model_names: Sequence[str], eval_image_names: Sequence[str], 
     return np.arange(0, len(model_names), eval_every_n, dtype=np.int64)
 
 
-def split_positions(num_images: int, eval_indices: np.ndarray, split: str, source: str) -> np.ndarray:
+def train_subset_positions(model_names: Sequence[str], train_image_names: Sequence[str], source: str) -> Optional[np.ndarray]:
+    """Positions of the images named for training, or None (all non-eval images train)."""
+    if not train_image_names:
+        return None
+    check_names_exist(train_image_names, model_names, "train_image_names", source)
+    wanted = set(train_image_names)
+    return np.array([i for i, name in enumerate(model_names) if name in wanted], dtype=np.int64)
+
+
+def split_positions(num_images: int, eval_indices: np.ndarray, split: str, source: str, train_subset: Optional[np.ndarray] = None) -> np.ndarray:
     """Positions of the images of `split`. With no eval images, 'val' and 'test' get the first
     training image, so evaluation code still has one view to render (its metrics are then
-    training-view metrics)."""
+    training-view metrics). `train_subset` restricts training to those positions."""
     is_eval = np.zeros(num_images, dtype=bool)
     is_eval[eval_indices] = True
-    train = np.flatnonzero(~is_eval)
+    is_train = ~is_eval
+    if train_subset is not None:
+        is_train &= np.isin(np.arange(num_images), train_subset)
+    train = np.flatnonzero(is_train)
     if len(train) == 0:
         raise CpastUserError(f"{source}: every image is an eval image; leave some for training.")
     if split == "train":

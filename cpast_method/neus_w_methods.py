@@ -44,13 +44,14 @@ def neus_w_trainer_config(method_name: str = "neus-w") -> TrainerConfig:
 
 
 def neus_w_fast_trainer_config(method_name: str = "neus-w-fast") -> TrainerConfig:
-    """The same model on a hash grid with small MLPs and fewer samples: minutes on 2 CPU cores."""
-    max_steps = 1000
+    """The same model on a hash grid with small MLPs and fewer samples: minutes on 2 CPU cores
+    (~0.6 s a step, so 600 steps and the mesh fit in 10 minutes)."""
+    max_steps = 600
     return TrainerConfig(
         method_name=method_name,
         max_num_iterations=max_steps,
-        steps_per_save=250,
-        steps_per_eval_batch=250,
+        steps_per_save=200,
+        steps_per_eval_batch=200,
         mesh_resolution=192,
         pipeline=VanillaPipelineConfig(
             datamanager=VanillaDataManagerConfig(

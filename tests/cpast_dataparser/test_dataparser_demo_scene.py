@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
@@ -38,3 +39,14 @@ def test_points_cameras_and_masks(parsed):
     assert int(counts.min()) > 0 and dense.positions.abs().max() < 10
     masked = {path.name for path, mask in zip(outputs.image_filenames, outputs.mask_filenames) if mask is not None}
     assert masked == set(metadata["masked_images"])
+
+
+def test_train_image_names_restrict_training_and_keep_the_frame():
+    full = ColmapDataParserConfig(data=SCENE).setup().get_dataparser_outputs("train")
+    names = [full.image_filenames[i].name for i in (3, 10, 20)]
+    subset = ColmapDataParserConfig(data=SCENE, train_image_names=names).setup().get_dataparser_outputs("train")
+    assert [p.name for p in subset.image_filenames] == names
+    assert torch.allclose(subset.dataparser_transform, full.dataparser_transform)
+    assert subset.metadata[MetadataKey.DENSE_POINTS].num_images == 3
+    expected = full.metadata[MetadataKey.DENSE_POINTS].indices_visible_from(10)
+    assert torch.equal(subset.metadata[MetadataKey.DENSE_POINTS].indices_visible_from(1), expected)

@@ -1,0 +1,148 @@
+"""Ablation of the paper's two losses (its Table: baseline, + color loss, + sparse geo,
++ dense geo, ours) on generated scenes, at 10 views and at all views, 90% of them gray.
+
+    python benchmarks/ablation.py                       # demo scene + chapel, both regimes
+    python benchmarks/ablation.py --scenes theater --steps 300
+
+Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
+(`cpast-fast` is the last row), extracts its mesh, and scores it against the scene's ground truth
+with ns-eval-mesh's procedure. The ground truth is cropped to the scene sphere that the
+dataparser derives (the region every method reconstructs; the generated plaza reaches far beyond
+it). Thresholds are fractions of the building's width (scene.json). Writes, under
+benchmarks/results/: ablation.md (the table), ablation.json, and ablation_<scene>_<regime>.png
+(the meshes side by side).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2  # noqa: F401  (before pycolmap: see README, PNG writes hang otherwise)
+import numpy as np
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+SETTINGS = {  # name -> (color loss, geometry loss), the rows of the paper's ablation table
+    "Baseline": ("rgb", "none"),
+    "+ Color loss": ("luminance", "none"),
+    "+ Sparse geo": ("rgb", "sparse"),
+    "+ Dense geo": ("rgb", "dense"),
+    "Ours (cpast-fast)": ("luminance", "dense"),
+}
+RELATIVE_THRESHOLDS = (0.005, 0.01, 0.02)  # low / medium / high, fractions of the building width
+
+
+def scene_folder(name: str, cache: Path) -> Path:
+    if name == "theater":
+        return REPO / "examples" / "theater"
+    folder = cache / name
+    if not (folder / "scene.json").is_file():
+        subprocess.run([sys.executable, str(REPO / "examples" / "make_synthetic_scene.py"), "--output", str(folder), "--scene", name, "--seed", "1"], check=True)
+    return folder
+
+
+def ten_view_subset(scene: dict) -> list:
+    """9 gray full views spread over the ring + the color photo that shows the colored part best."""
+    gray_full = [image["name"] for image in scene["images"] if image["mode"] != "color" and image["kind"] == "full"]
+    picks = [gray_full[i] for i in np.linspace(0, len(gray_full) - 1, 9).round().astype(int)]
+    color = scene.get("color_images_showing_signature") or scene["color_images"]
+    return picks + [color[0]]
+
+
+def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, steps: int, train_names: list) -> Path:
+    from cpast_studio.plugins.registry import discover_methods
+    from cpast_studio.scripts.train import train
+
+    config = discover_methods()["neus-w-fast"].config
+    config.data, config.output_dir, config.timestamp = data, output, "run"
+    config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 192
+    config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss
+    config.pipeline.datamanager.dataparser.train_image_names = train_names
+    train(config)
+    return config.get_base_dir()
+
+
+def crop_to_scene_sphere(gt: trimesh.Trimesh, run_dir: Path) -> trimesh.Trimesh:
+    from cpast_studio.data.dataparsers.base_dataparser import load_dataparser_transform
+
+    transform, scale = load_dataparser_transform(run_dir / "dataparser_transforms.json")
+    normalized = scale * (gt.triangles_center @ transform[:, :3].T + transform[:, 3])
+    keep = np.linalg.norm(normalized, axis=1) <= 1.0
+    return gt.submesh([np.flatnonzero(keep)], append=True)
+
+
+def evaluate(run_dir: Path, gt: trimesh.Trimesh, width: float) -> dict:
+    from cpast_studio.evaluation.mesh_metrics import evaluate_meshes
+
+    pred = trimesh.load(run_dir / "mesh.ply", process=False)
+    return evaluate_meshes(pred, crop_to_scene_sphere(gt, run_dir), relative_thresholds=RELATIVE_THRESHOLDS, width=width, width_source="scene.json")
+
+
+def _number(value, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def table(rows: list) -> str:
+    header = "| Scene | Views | Setting | " + " | ".join(f"P {t} | R {t} | F1 {t}" for t in ("low", "med", "high"))
+    header += " | AUC P | AUC R | AUC F1 | color err (colored gt) | gray ref | ratio | minutes |"
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for row in rows:
+        m = row["metrics"]
+        scores = " | ".join(f"{p:.1f} | {r:.1f} | {f:.1f}" for p, r, f in zip(m["precision"], m["recall"], m["f1"]))
+        auc = m["auc"]
+        colored = (m.get("color") or {}).get("colored") or {}
+        color = " | ".join(_number(colored.get(key), digits) for key, digits in (("error", 3), ("gray_reference", 3), ("ratio", 2)))
+        lines.append(f"| {row['scene']} | {row['views']} | {row['setting']} | {scores} | {auc['precision']:.1f} | {auc['recall']:.1f} | {auc['f1']:.1f} | {color} | {row['minutes']:.1f} |")
+    return "\n".join(lines)
+
+
+def mesh_picture(scene_dir: Path, scene: dict, runs: dict, gt: trimesh.Trimesh, path: Path) -> None:
+    from cpast_studio.exporter.mesh_preview import save_mesh_pictures
+
+    up = np.asarray(scene["world_transform"]["rotation"]) @ np.array([0.0, 0.0, 1.0])
+    first = next(iter(runs.values()))
+    meshes = [crop_to_scene_sphere(gt, first)] + [trimesh.load(d / "mesh.ply", process=False) for d in runs.values()]
+    save_mesh_pictures(meshes, ["ground truth"] + list(runs), up, path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", nargs="+", default=["theater", "chapel"])
+    parser.add_argument("--regimes", nargs="+", default=["10", "all"], choices=["10", "all"])
+    parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget)")
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_ablation"))
+    args = parser.parse_args()
+
+    rows = []
+    for scene_name in args.scenes:
+        scene_dir = scene_folder(scene_name, args.work_dir / "scenes")
+        scene = json.loads((scene_dir / "scene.json").read_text())
+        gt = trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+        for regime in args.regimes:
+            names = ten_view_subset(scene) if regime == "10" else []
+            runs = {}
+            for setting in args.settings:
+                started = time.perf_counter()
+                output = args.work_dir / "runs" / scene_name / regime / setting.replace(" ", "_").replace("+", "plus")
+                run_dir = train_setting(scene_dir, output, *SETTINGS[setting], args.steps, names)
+                runs[setting] = run_dir
+                metrics = evaluate(run_dir, gt, scene["building_width"])
+                rows.append({"scene": scene_name, "views": regime, "setting": setting, "metrics": metrics, "minutes": (time.perf_counter() - started) / 60})
+                print(table(rows[-1:]))
+            mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "ablation.json").write_text(json.dumps({"steps": args.steps, "rows": rows}, indent=1))
+    note = f"neus-w-fast, {args.steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n"
+    (RESULTS / "ablation.md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
