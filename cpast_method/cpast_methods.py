@@ -15,6 +15,7 @@ def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
     model.geometry_loss = "dense"
     model.geometry_loss_mult = 0.1  # the paper's lambda
     model.color_loss = "luminance"
+    model.sdf_field.color_output = "luminance_chroma"  # chroma only from color photos
     return config
 
 

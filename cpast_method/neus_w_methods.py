@@ -1,5 +1,6 @@
 """The NeuS-W methods: `neus-w` (the paper's baseline, GPU-sized), `neus-w-fast` (hash grid,
-small MLPs: trains on a CPU in minutes), and plain `neus` (the same without appearance embeddings)."""
+small MLPs: trains on a CPU in minutes), plain `neus` (the same without appearance embeddings)
+and `neus-facto` (proposal-network sampling, as SDFStudio's)."""
 
 from __future__ import annotations
 
@@ -14,14 +15,14 @@ from cpast_studio.pipelines.base_pipeline_config import VanillaPipelineConfig
 from cpast_studio.plugins.registry import MethodSpecification
 
 
-def neus_optimizers(lr: float, max_steps: int, warm_up_end: int) -> dict:
-    """Adam with NeuS's warm-up + cosine schedule for the field and the background."""
+def neus_optimizers(lr: float, max_steps: int, warm_up_end: int, groups=("fields", "field_background")) -> dict:
+    """Adam with NeuS's warm-up + cosine schedule for each parameter group."""
     return {
         group: {
             "optimizer": AdamOptimizerConfig(lr=lr),
             "scheduler": CosineDecaySchedulerConfig(warm_up_end=warm_up_end, max_steps=max_steps),
         }
-        for group in ("fields", "field_background")
+        for group in groups
     }
 
 
@@ -94,6 +95,20 @@ def neus_trainer_config(method_name: str = "neus") -> TrainerConfig:
     return config
 
 
+def neus_facto_trainer_config(method_name: str = "neus-facto") -> TrainerConfig:
+    """neus-facto (SDFStudio): proposal networks pick the samples, so the SDF sees only 32 a ray."""
+    config = neus_w_fast_trainer_config(method_name)
+    model = config.pipeline.model
+    model.sampler, model.num_proposal_samples, model.num_samples = "proposal", (64, 32), 32
+    config.optimizers = neus_optimizers(
+        lr=1e-2, max_steps=config.max_num_iterations, warm_up_end=50, groups=("fields", "field_background", "proposal_networks")
+    )
+    return config
+
+
+neus_facto = MethodSpecification(
+    config=neus_facto_trainer_config(), description="neus-facto: NeuS-W with proposal-network sampling (as SDFStudio), CPU-sized."
+)
 neus = MethodSpecification(config=neus_trainer_config(), description="NeuS (no per-image appearance) on a hash grid: CPU-sized.")
 neus_w = MethodSpecification(
     config=neus_w_trainer_config(), description="NeuS-W (NeuralRecon-W), the paper's baseline: paper-sized MLPs (GPU)."

@@ -8,6 +8,7 @@ from typing import List, Optional, Tuple
 import torch
 from torch import Tensor, nn
 
+from cpast_method.fields.color_heads import LuminanceChromaHead, RGBHead
 from cpast_method.fields.sdf_field_config import SDFFieldConfig
 from cpast_studio.field_components.encodings import FrequencyEncoding, HashEncoding
 
@@ -106,12 +107,17 @@ class ColorNetwork(nn.Module):
         layers: List[nn.Module] = []
         for index in range(len(dims) - 1):
             layers.append(nn.Linear(dims[index], dims[index + 1]))
-            layers.append(nn.ReLU() if index < len(dims) - 2 else nn.Sigmoid())
+            if index < len(dims) - 2:
+                layers.append(nn.ReLU())
         self.mlp = nn.Sequential(*layers)
+        self.head = LuminanceChromaHead() if config.color_output == "luminance_chroma" else RGBHead()
+        if config.color_output == "luminance_chroma":
+            nn.init.zeros_(self.mlp[-1].weight[1:])  # chroma starts at exactly zero: gray
+            nn.init.zeros_(self.mlp[-1].bias[1:])
 
     def forward(self, positions, directions, normals, features, appearance) -> Tensor:  # [n, ...] -> [n, 3]
         inputs = torch.cat([positions, self.direction_encoding(directions), normals, features, appearance], dim=-1)
-        return self.mlp(inputs)
+        return self.head(self.mlp(inputs))
 
 
 class SDFField(nn.Module):

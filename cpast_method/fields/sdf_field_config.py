@@ -24,6 +24,8 @@ class SDFFieldConfig:
     """Layers of the color MLP (the paper: 4)."""
     hidden_dim_color: int = 256
     """Width of the color MLP (the paper: 256)."""
+    color_output: Literal["rgb", "luminance_chroma"] = "rgb"
+    """Color MLP output: 'rgb' sigmoids (NeuS-W); 'luminance_chroma' so that gray photos train luminance only and chroma comes from color photos (cpast)."""
     appearance_embedding_dim: int = 32
     """Per-image appearance embedding size (SDFStudio's neus-w: 32)."""
     position_frequencies: int = 6

@@ -14,6 +14,7 @@ from cpast_method.losses.eikonal_loss import eikonal_loss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_method.model_components.neus_rendering import neus_alphas, weights_from_alphas
 from cpast_method.model_components.neus_sampler import NeuSSampler
+from cpast_method.model_components.proposal_sampler import ProposalSampler, interlevel_loss
 from cpast_method.models.neus_w_config import NeuSWModelConfig
 from cpast_studio.cameras.rays import RayBundle
 from cpast_studio.data.batch import BatchKey
@@ -30,6 +31,8 @@ class OutputKey:
     DEPTH = "depth"  # [num_rays, 1]
     NORMAL = "normal"  # [num_rays, 3], world-frame unit normals
     GRADIENTS = "gradients"  # [num_points, 3]: SDF gradients at the samples (for the eikonal term)
+    WEIGHTS = "weights"  # [num_rays, num_samples, 1]: NeuS weights (internal: for the interlevel loss)
+    INTERLEVEL_LOSS = "interlevel_loss"  # []: proposal sampling's loss, computed with the weights
 
 
 class NeuSWModel(Model):
@@ -39,6 +42,9 @@ class NeuSWModel(Model):
         config = self.config
         self.field = SDFField(config.sdf_field, num_images=self.num_train_data)
         self.sampler = NeuSSampler(config.num_samples, config.num_importance, config.num_upsample_steps)
+        self.proposal_sampler: Optional[ProposalSampler] = None
+        if config.sampler == "proposal":
+            self.proposal_sampler = ProposalSampler(config.num_proposal_samples, config.num_samples)
         self.background: Optional[BackgroundField] = None
         if config.background_model == "nerf++":
             self.background = BackgroundField(
@@ -68,6 +74,8 @@ class NeuSWModel(Model):
             groups["fields"] += list(self.geometry_loss.parameters())
         if self.background is not None:
             groups["field_background"] = list(self.background.parameters())
+        if self.proposal_sampler is not None:
+            groups["proposal_networks"] = list(self.proposal_sampler.parameters())
         return groups
 
     def get_training_callbacks(self, attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
@@ -80,16 +88,27 @@ class NeuSWModel(Model):
         """Training rays use their photo's embedding; rendering uses the average (as the paper)."""
         return ray_bundle.camera_indices[:, 0] if self.training else None
 
-    def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
-        origins, directions = ray_bundle.origins, ray_bundle.directions  # [num_rays, 3]
-        nears, fars = self.scene_box.near_far_in_sphere(origins, directions)
+    def _sample(self, ray_bundle: RayBundle, nears: Tensor, fars: Tensor):
+        """Intervals inside the sphere (RaySamples), and the proposal levels if any."""
+        origins, directions = ray_bundle.origins, ray_bundle.directions
+        if self.proposal_sampler is not None:
+            edges, levels = self.proposal_sampler(origins, directions, nears, fars, perturb=self.training)
+            return ray_bundle.samples_between(edges[:, :-1, None], edges[:, 1:, None]), levels
         z_vals = self.sampler.sample_distances(origins, directions, nears, fars, self.field.sdf, perturb=self.training)
         last_delta = (fars - nears) / self.config.num_samples
         deltas = torch.cat([z_vals[:, 1:] - z_vals[:, :-1], last_delta], dim=-1)[..., None]  # [r, s, 1]
-        ray_samples = ray_bundle.samples_between(z_vals[..., None], z_vals[..., None] + deltas)
+        return ray_bundle.samples_between(z_vals[..., None], z_vals[..., None] + deltas), []
+
+    def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
+        nears, fars = self.scene_box.near_far_in_sphere(ray_bundle.origins, ray_bundle.directions)
+        ray_samples, proposal_levels = self._sample(ray_bundle, nears, fars)
         outputs = self._render_foreground(ray_samples, self._appearance_indices(ray_bundle))
         background_rgb = self._render_background(ray_bundle, fars)
         outputs[OutputKey.RGB] = outputs[OutputKey.RGB] + (1.0 - outputs[OutputKey.ACCUMULATION]) * background_rgb
+        if proposal_levels and self.training:
+            edges = torch.cat([ray_samples.starts[..., 0], ray_samples.ends[:, -1:, 0]], dim=-1)
+            outputs[OutputKey.INTERLEVEL_LOSS] = interlevel_loss(edges, outputs.pop(OutputKey.WEIGHTS)[..., 0], proposal_levels)
+        outputs.pop(OutputKey.WEIGHTS, None)
         return outputs
 
     def _render_foreground(self, ray_samples, appearance_indices: Optional[Tensor]) -> Dict[str, Tensor]:
@@ -116,6 +135,7 @@ class NeuSWModel(Model):
             OutputKey.DEPTH: (weights * ray_samples.mid_distances).sum(dim=1),
             OutputKey.NORMAL: (weights * normals).sum(dim=1),
             OutputKey.GRADIENTS: gradients,
+            OutputKey.WEIGHTS: weights,
         }
 
     def _render_background(self, ray_bundle: RayBundle, fars: Tensor) -> Tensor:  # -> [num_rays, 3]
@@ -147,6 +167,8 @@ class NeuSWModel(Model):
         }
         if self.training and self.config.eikonal_loss_mult > 0:
             losses["eikonal_loss"] = self.config.eikonal_loss_mult * eikonal_loss(outputs[OutputKey.GRADIENTS])
+        if OutputKey.INTERLEVEL_LOSS in outputs:
+            losses["interlevel_loss"] = self.config.interlevel_loss_mult * outputs[OutputKey.INTERLEVEL_LOSS]
         if self.training and self.geometry_loss is not None:
             losses["geometry_loss"] = self.geometry_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
         return losses

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Tuple
 
 from cpast_method.fields.sdf_field_config import SDFFieldConfig
 from cpast_studio.configs.base_config import Target
@@ -18,8 +18,14 @@ class NeuSWModelConfig(ModelConfig):
     _target: Target = "cpast_method.models.neus_w:NeuSWModel"
     sdf_field: SDFFieldConfig = field(default_factory=SDFFieldConfig)
     """The foreground SDF + color field."""
+    sampler: Literal["neus", "proposal"] = "neus"
+    """'neus': NeuS's SDF-guided up-sampling; 'proposal': density proposal networks (neus-facto, as SDFStudio)."""
+    num_proposal_samples: Tuple[int, ...] = (64, 32)
+    """With the proposal sampler: samples per ray of each proposal network (nerfacto: 256, 96 on GPU)."""
+    interlevel_loss_mult: float = 1.0
+    """Weight of the interlevel loss that trains the proposal networks (nerfacto: 1.0)."""
     num_samples: int = 64
-    """Uniform samples per ray inside the sphere (NeuS: 64)."""
+    """Uniform samples per ray inside the sphere (NeuS: 64); with the proposal sampler, the final samples."""
     num_importance: int = 64
     """Samples added by up-sampling near the zero level set (NeuS: 64)."""
     num_upsample_steps: int = 4

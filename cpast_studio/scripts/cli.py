@@ -21,3 +21,14 @@ def run_cli(main: Callable[[], None]) -> None:
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def run_command(command_type) -> None:
+    """Parse a command dataclass (with a `main()` method) from the command line and run it."""
+
+    def parse_and_run() -> None:
+        import tyro
+
+        tyro.cli(command_type).main()
+
+    run_cli(parse_and_run)

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, List, Literal, Optional
 
-from cpast_studio.scripts.cli import run_cli
+from cpast_studio.scripts.cli import run_command
 from cpast_studio.utils.errors import CpastUserError
 
 if TYPE_CHECKING:  # torch is imported lazily, so --help stays fast
@@ -134,14 +134,8 @@ def print_table(summary: dict) -> None:
     print(f"{mean_label:<{width}}       {summary['psnr']:6.2f}  {summary['ssim']:6.4f}")
 
 
-def main() -> None:
-    import tyro
-
-    tyro.cli(Eval).main()
-
-
 def entrypoint() -> None:
-    run_cli(main)
+    run_command(Eval)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Tuple
 
-from cpast_studio.scripts.cli import run_cli
+from cpast_studio.scripts.cli import run_command
 from cpast_studio.utils.errors import CpastUserError
 
 
@@ -128,14 +128,8 @@ def _color_lines(color: dict) -> list:
     return lines
 
 
-def main() -> None:
-    import tyro
-
-    tyro.cli(EvalMesh).main()
-
-
 def entrypoint() -> None:
-    run_cli(main)
+    run_command(EvalMesh)
 
 
 if __name__ == "__main__":

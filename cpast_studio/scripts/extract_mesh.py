@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
-from cpast_studio.scripts.cli import run_cli
+from cpast_studio.scripts.cli import run_command
 
 
 @dataclass
@@ -33,14 +33,8 @@ class ExtractMesh:
         print(f"Mesh of step {step} written to {path}")
 
 
-def main() -> None:
-    import tyro
-
-    tyro.cli(ExtractMesh).main()
-
-
 def entrypoint() -> None:
-    run_cli(main)
+    run_command(ExtractMesh)
 
 
 if __name__ == "__main__":

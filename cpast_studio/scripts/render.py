@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Dict, List, Literal, Optional, Tuple
 
-from cpast_studio.scripts.cli import run_cli
+from cpast_studio.scripts.cli import run_command
 from cpast_studio.utils.errors import CpastUserError
 
 if TYPE_CHECKING:  # torch is imported lazily, so --help stays fast
@@ -164,14 +164,8 @@ PICTURES: Dict[str, Callable[[Dict], Tensor]] = {
 }
 
 
-def main() -> None:
-    import tyro
-
-    tyro.cli(Render).main()
-
-
 def entrypoint() -> None:
-    run_cli(main)
+    run_command(Render)
 
 
 if __name__ == "__main__":

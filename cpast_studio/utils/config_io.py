@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import tempfile
 from pathlib import Path
@@ -34,4 +35,23 @@ def load_config(path: Path):
 
     if not isinstance(config, TrainerConfig):
         raise CpastUserError(f"{path}: not a cpast training config")
+    fill_missing_fields(config)
     return config
+
+
+def fill_missing_fields(config) -> None:
+    """Give fields added since the config was written their defaults (yaml restores objects
+    without calling __init__), in nested configs and in dicts of configs too."""
+    if isinstance(config, dict):
+        for value in config.values():
+            fill_missing_fields(value)
+        return
+    if not dataclasses.is_dataclass(config):
+        return
+    for field in dataclasses.fields(config):
+        if field.name not in vars(config):
+            if field.default is not dataclasses.MISSING:
+                setattr(config, field.name, field.default)
+            elif field.default_factory is not dataclasses.MISSING:
+                setattr(config, field.name, field.default_factory())
+        fill_missing_fields(getattr(config, field.name, None))

@@ -13,12 +13,12 @@ from cpast_studio.data.scene_box import SceneBox
 from cpast_studio.plugins.registry import discover_dataparsers, discover_methods
 from cpast_studio.utils.errors import CpastUserError
 
-SDF_METHODS = ["neus", "neus-w", "neus-w-fast"]
+SDF_METHODS = ["neus", "neus-facto", "neus-w", "neus-w-fast"]
 
 
 def test_methods_and_dataparser_are_discovered_through_entry_points():
     methods = discover_methods()
-    assert {"cpast", "cpast-fast", "neus", "neus-w", "neus-w-fast"} <= set(methods)
+    assert {"cpast", "cpast-fast", "neus", "neus-facto", "neus-w", "neus-w-fast"} <= set(methods)
     assert "colmap" in discover_dataparsers()
 
 
@@ -42,6 +42,7 @@ def _model_from_flags(method, flags, metadata):
         model_config.sdf_field.num_layers, model_config.sdf_field.hidden_dim = 3, 32
         model_config.sdf_field.skip_layers = ()
     model_config.num_samples = model_config.num_importance = 8
+    model_config.num_proposal_samples = (16, 8)
     return model_config.setup(scene_box=SceneBox(torch.tensor([[-1.0] * 3, [1.0] * 3])), num_train_data=2, metadata=metadata)
 
 

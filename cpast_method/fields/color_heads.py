@@ -1,0 +1,39 @@
+"""Output heads of the color MLP: raw outputs [n, 3] -> rgb [n, 3] in [0, 1]."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from cpast_method.losses.color_loss import LUMINANCE_WEIGHTS
+
+
+class RGBHead(nn.Module):
+    """Sigmoid per channel (NeuS, NeuS-W)."""
+
+    def forward(self, raw: Tensor) -> Tensor:
+        return torch.sigmoid(raw)
+
+
+class LuminanceChromaHead(nn.Module):
+    """rgb = Y (1, 1, 1) + a u + b v, with u and v orthogonal to the luminance weights.
+
+    A gray photo constrains only the luminance of a rendered color (the paper's color appearance
+    embedding loss). With per-channel sigmoids its gradient moves green 3.4x more than red and 10x
+    more than blue, so gray photos alone tint surfaces green or magenta. Here luminance(rgb) = Y
+    exactly, so gray photos train Y only and the chroma (a, b) is learned from the color photos
+    alone; it starts at zero, i.e. gray where no color photo says otherwise.
+    """
+
+    def __init__(self):
+        super().__init__()
+        weights = torch.tensor(LUMINANCE_WEIGHTS)
+        u = torch.linalg.cross(weights, torch.tensor([0.0, 0.0, 1.0]))
+        u = u / u.norm()
+        v = torch.linalg.cross(weights / weights.norm(), u)
+        self.register_buffer("chroma_basis", torch.stack([u, v]), persistent=False)  # [2, 3], rows orthogonal to weights
+
+    def forward(self, raw: Tensor) -> Tensor:
+        luminance = torch.sigmoid(raw[:, :1])  # [n, 1]
+        rgb = luminance + raw[:, 1:] @ self.chroma_basis  # sum of weights is 1: luminance(Y(1,1,1)) = Y
+        return rgb.clamp(0.0, 1.0)
