@@ -61,7 +61,7 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
 
     config = discover_methods()["neus-w-fast"].config
     config.data, config.output_dir, config.timestamp = data, output, "run"
-    config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 192
+    config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 256
     config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss
     if color_loss == "luminance":  # the color appearance embedding, as cpast-fast has it
         config.pipeline.model.sdf_field.color_output = "luminance_chroma"
@@ -117,7 +117,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", default=["theater", "chapel"])
     parser.add_argument("--regimes", nargs="+", default=["10", "all"], choices=["10", "all"])
-    parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget)")
+    parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget; cpast-fast: 600)")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_ablation"))
     args = parser.parse_args()
