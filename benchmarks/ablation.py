@@ -137,13 +137,16 @@ def main() -> None:
                 runs[setting] = run_dir
                 metrics = evaluate(run_dir, gt, scene["building_width"])
                 rows.append({"scene": scene_name, "views": regime, "setting": setting, "metrics": metrics, "minutes": (time.perf_counter() - started) / 60})
-                print(table(rows[-1:]))
+                write_results(rows, args.steps)  # after every run: a long benchmark keeps what it has
             mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "ablation.json").write_text(json.dumps({"steps": args.steps, "rows": rows}, indent=1))
-    note = f"neus-w-fast, {args.steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n"
-    (RESULTS / "ablation.md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
     print(table(rows))
+
+
+def write_results(rows: list, steps: int) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "ablation.json").write_text(json.dumps({"steps": steps, "rows": rows}, indent=1))
+    note = f"neus-w-fast, {steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n"
+    (RESULTS / "ablation.md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
 
 
 if __name__ == "__main__":

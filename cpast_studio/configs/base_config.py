@@ -38,8 +38,6 @@ class MachineConfig:
     """Random seed, so CPU runs are reproducible."""
     device_type: Literal["cpu", "cuda", "auto"] = "auto"
     """'auto' takes CUDA when present, else the CPU."""
-    num_devices: int = 1
-    """Devices for data-parallel training (only 1 is implemented yet)."""
 
 
 @dataclass
@@ -50,7 +48,3 @@ class ViewerConfig:
     """Port of the viser server; None takes 7007, or the next free one."""
     websocket_host: str = "127.0.0.1"
     """Host to bind; 127.0.0.1 keeps the viewer private to this machine."""
-    num_rays_per_chunk: int = 4096
-    """Rays rendered per forward pass for the viewer image."""
-    max_resolution: int = 256
-    """Longest side of the rendered viewer image once the camera stops."""
