@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import torch
 from torch import Tensor, nn
 
 from cpast_method.fields.color_heads import LuminanceChromaHead, RGBHead
 from cpast_method.fields.sdf_field_config import SDFFieldConfig
+from cpast_studio.cameras.rays import RaySamples
 from cpast_studio.field_components.encodings import FrequencyEncoding, HashEncoding
+from cpast_studio.fields.base_field import Field, FieldHeadNames
 
 
 def _fibonacci_directions(count: int) -> Tensor:  # [count, 3] unit vectors, evenly spread
@@ -120,7 +122,7 @@ class ColorNetwork(nn.Module):
         return self.head(self.mlp(inputs))
 
 
-class SDFField(nn.Module):
+class SDFField(Field):
     """The foreground field of NeuS-W: SDF, color, appearance embeddings and NeuS's deviation."""
 
     def __init__(self, config: SDFFieldConfig, num_images: int):
@@ -156,3 +158,16 @@ class SDFField(nn.Module):
         normals = nn.functional.normalize(gradients, dim=-1)
         appearance = self.appearance(image_indices, positions.shape[0])
         return self.color_network(positions, directions, normals, features, appearance)
+
+    def get_outputs(self, ray_samples: RaySamples, appearance_indices: Optional[Tensor] = None, create_graph: bool = False) -> Dict[str, Tensor]:
+        """SDF, gradient, feature and rgb at every sample; `appearance_indices` [num_rays] picks
+        each ray's photo embedding (None: the average one); `create_graph` for the eikonal term."""
+        num_rays, num_samples = ray_samples.starts.shape[:2]
+        positions = ray_samples.positions().reshape(-1, 3)
+        directions = ray_samples.expanded_directions().reshape(-1, 3)
+        sdf, features, gradients = self.sdf_features_gradients(positions, create_graph=create_graph)
+        if appearance_indices is not None:
+            appearance_indices = appearance_indices[:, None].expand(-1, num_samples).reshape(-1)
+        rgb = self.colors(positions, directions, gradients, features, appearance_indices)
+        outputs = {FieldHeadNames.SDF: sdf, FieldHeadNames.GRADIENT: gradients, FieldHeadNames.FEATURE: features, FieldHeadNames.RGB: rgb}
+        return {name: value.reshape(num_rays, num_samples, -1) for name, value in outputs.items()}

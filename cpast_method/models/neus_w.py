@@ -20,6 +20,7 @@ from cpast_studio.cameras.rays import RayBundle
 from cpast_studio.data.batch import BatchKey
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
+from cpast_studio.fields.base_field import FieldHeadNames
 from cpast_studio.models.base_model import Model
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.metrics import psnr
@@ -112,29 +113,24 @@ class NeuSWModel(Model):
         return outputs
 
     def _render_foreground(self, ray_samples, appearance_indices: Optional[Tensor]) -> Dict[str, Tensor]:
-        num_rays, num_samples = ray_samples.starts.shape[:2]
-        positions = ray_samples.positions().reshape(-1, 3)
-        directions = ray_samples.expanded_directions().reshape(-1, 3)
-        sdf, features, gradients = self.field.sdf_features_gradients(positions, create_graph=self.training)
-        if appearance_indices is not None:
-            appearance_indices = appearance_indices[:, None].expand(-1, num_samples).reshape(-1)
-        rgb = self.field.colors(positions, directions, gradients, features, appearance_indices)
+        field_outputs = self.field(ray_samples, appearance_indices=appearance_indices, create_graph=self.training)
+        gradients = field_outputs[FieldHeadNames.GRADIENT]  # [r, s, 3]
         alphas = neus_alphas(
-            sdf.reshape(num_rays, num_samples, 1),
-            gradients.reshape(num_rays, num_samples, 3),
-            directions.reshape(num_rays, num_samples, 3),
+            field_outputs[FieldHeadNames.SDF],
+            gradients,
+            ray_samples.expanded_directions(),
             ray_samples.deltas,
             self.field.inverse_deviation(),
             self.cos_anneal_ratio,
         )
         weights = weights_from_alphas(alphas)  # [r, s, 1]
-        normals = nn.functional.normalize(gradients, dim=-1).reshape(num_rays, num_samples, 3)
+        normals = nn.functional.normalize(gradients, dim=-1)
         return {
-            OutputKey.RGB: (weights * rgb.reshape(num_rays, num_samples, 3)).sum(dim=1),
+            OutputKey.RGB: (weights * field_outputs[FieldHeadNames.RGB]).sum(dim=1),
             OutputKey.ACCUMULATION: weights.sum(dim=1),
             OutputKey.DEPTH: (weights * ray_samples.mid_distances).sum(dim=1),
             OutputKey.NORMAL: (weights * normals).sum(dim=1),
-            OutputKey.GRADIENTS: gradients,
+            OutputKey.GRADIENTS: gradients.reshape(-1, 3),
             OutputKey.WEIGHTS: weights,
         }
 
