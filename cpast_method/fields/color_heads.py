@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from cpast_method.losses.color_loss import LUMINANCE_WEIGHTS
+from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
 
 
 class RGBHead(nn.Module):

@@ -11,8 +11,8 @@ from typing import Literal
 import torch
 from torch import Tensor
 
-# Rec. 709 luminance weights, as in the paper (eq. 5).
-LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)
+from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
+
 
 ColorLossMode = Literal["rgb", "luminance"]
 

@@ -13,10 +13,10 @@ from torch import Tensor
 from cpast_studio.cameras.cameras import Cameras, undistort_image
 from cpast_studio.data.dataparsers.base_dataparser import DataparserOutputs, MetadataKey
 from cpast_studio.data.image_io import read_image, read_mask, resize_image
+from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.progress import progress_bar
 
-LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709, as the paper
 
 
 @dataclass
@@ -31,7 +31,7 @@ def _as_rgb(image: np.ndarray, is_gray: bool) -> np.ndarray:  # -> uint8 [h, w, 
     if image.shape[-1] == 1:
         return np.repeat(image, 3, axis=-1)
     if is_gray:  # a toned print (sepia, cyanotype): its tint is not scene color
-        gray = np.clip(np.rint(image.astype(np.float64) @ LUMINANCE_WEIGHTS), 0, 255).astype(np.uint8)
+        gray = np.clip(np.rint(image.astype(np.float64) @ np.asarray(LUMINANCE_WEIGHTS)), 0, 255).astype(np.uint8)
         return np.repeat(gray[..., None], 3, axis=-1)
     return image
 
