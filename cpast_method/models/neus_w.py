@@ -23,7 +23,7 @@ from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttr
 from cpast_studio.fields.base_field import FieldHeadNames
 from cpast_studio.models.base_model import Model
 from cpast_studio.utils.errors import CpastUserError
-from cpast_studio.utils.metrics import psnr
+from cpast_studio.utils.image_metrics import psnr
 
 
 class OutputKey:
@@ -153,7 +153,7 @@ class NeuSWModel(Model):
 
     def get_metrics_dict(self, outputs, batch) -> Dict[str, Tensor]:
         return {
-            "psnr": psnr(outputs[OutputKey.RGB].detach(), batch[BatchKey.IMAGE]),
+            "psnr": psnr(outputs[OutputKey.RGB].detach()[None], batch[BatchKey.IMAGE][None]),  # rays as a 1 x n image
             "inv_s": self.field.inverse_deviation().detach(),
         }
 
