@@ -76,16 +76,14 @@ def test_resume_continues_from_the_checkpoint_with_the_same_result(short_run, tm
     resumed = train(tmp_path, "resumed", 6, "--load-dir", first / "nerfstudio_models")
     metrics = [json.loads(line) for line in (resumed / "metrics.jsonl").read_text().splitlines()]
     assert metrics[0]["step"] == 4
-    # The same loss at the first resumed step shows weights, optimizer, schedule and the ray
-    # sampler were all restored; later steps agree up to the float reduction order of
-    # multithreaded CPU kernels.
+    # Deterministic kernels (the default) make the resumed run bit-identical to the straight one:
+    # weights, optimizer, schedule and the ray sampler were all restored.
     straight_metrics = [json.loads(line) for line in (short_run / "metrics.jsonl").read_text().splitlines()]
-    assert metrics[0]["loss"] == pytest.approx(straight_metrics[4]["loss"], rel=1e-6)
-    assert metrics[1]["loss"] == pytest.approx(straight_metrics[5]["loss"], rel=1e-3)
+    assert [m["loss"] for m in metrics] == [m["loss"] for m in straight_metrics[4:]]
     straight = torch.load(short_run / "nerfstudio_models" / "step-000000005.ckpt", weights_only=False)
     continued = torch.load(resumed / "nerfstudio_models" / "step-000000005.ckpt", weights_only=False)
     for name, value in straight["pipeline"].items():
-        assert torch.allclose(value, continued["pipeline"][name], atol=1e-3), name
+        assert torch.equal(value, continued["pipeline"][name]), name
 
 
 def test_bad_data_folder_is_one_line_and_exit_2(tmp_path):

@@ -38,6 +38,9 @@ class MachineConfig:
     """Random seed, so CPU runs are reproducible."""
     device_type: Literal["cpu", "cuda", "auto"] = "auto"
     """'auto' takes CUDA when present, else the CPU."""
+    deterministic: bool = True
+    """Deterministic kernels (serial scatter-adds on the CPU), so a fixed seed and a resumed run
+    give bit-identical results; costs a few percent of step time."""
 
 
 @dataclass

@@ -25,10 +25,14 @@ def select_device(device_type: str) -> torch.device:
     return torch.device(device_type)
 
 
-def seed_everything(seed: int) -> None:
+def seed_everything(seed: int, deterministic: bool) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+    # CPU index_put_(accumulate=True), the hash grid's backward, adds with float atomics across
+    # threads unless deterministic algorithms are on; warn_only keeps CUDA ops without a
+    # deterministic version running.
+    torch.use_deterministic_algorithms(deterministic, warn_only=True)
 
 
 class Trainer:
@@ -41,7 +45,7 @@ class Trainer:
         self.step = 0
 
     def setup(self) -> None:
-        seed_everything(self.config.machine.seed)
+        seed_everything(self.config.machine.seed, self.config.machine.deterministic)
         self.pipeline = self.config.pipeline.setup(device=self.device, seed=self.config.machine.seed)
         self.optimizers = Optimizers(self.config.optimizers, self.pipeline.get_param_groups())
         attributes = TrainingCallbackAttributes(optimizers=self.optimizers, pipeline=self.pipeline)
