@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
+import sys
 import time
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 import torch
@@ -16,6 +18,7 @@ from cpast_studio.engine.checkpoints import find_checkpoint, load_checkpoint, sa
 from cpast_studio.engine.optimizers import Optimizers
 from cpast_studio.engine.trainer_config import TrainerConfig
 from cpast_studio.utils.config_io import save_config
+from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.progress import progress_bar
 
 
@@ -85,7 +88,8 @@ class Trainer:
         }
         return save_checkpoint(self.checkpoint_dir, step, payload, self.config.save_only_latest_checkpoint)
 
-    def train_iteration(self, step: int) -> Dict[str, float]:
+    def train_iteration(self, step: int) -> Optional[Dict[str, float]]:
+        """One optimizer step; None (and no update at all) when the loss is NaN or infinite."""
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
         self.optimizers.zero_grad_all()
@@ -93,6 +97,8 @@ class Trainer:
         with torch.autocast(device_type=self.device.type, enabled=autocast):
             _, losses, metrics = self.pipeline.get_train_loss_dict(step)
             total_loss = sum(losses.values())
+        if not torch.isfinite(total_loss):
+            return None
         self.grad_scaler.scale(total_loss).backward()
         self.optimizers.optimizer_step_all(self.grad_scaler if self.grad_scaler.is_enabled() else None)
         if self.grad_scaler.is_enabled():
@@ -112,15 +118,22 @@ class Trainer:
         bar = progress_bar(steps, "Training", unit="step", initial=self.start_step, total=config.max_num_iterations)
         started = time.perf_counter()
         completed = self.start_step - 1  # the last step whose update finished
+        bad_steps = 0  # NaN or infinite losses in a row
         try:
             for step in bar:
-                values = self.train_iteration(step)
+                with self.viewer.training_step() if self.viewer is not None else contextlib.nullcontext():
+                    values = self.train_iteration(step)
+                if values is None:
+                    bad_steps += 1
+                    self._check_divergence(step, bad_steps)
+                    continue
+                bad_steps = 0
                 completed = step
                 elapsed = time.perf_counter() - started
                 rays_per_second = rays_per_step * (step + 1 - self.start_step) / max(elapsed, 1e-9)
                 bar.set_postfix(loss=f"{values['loss']:.4f}", rays_s=f"{rays_per_second:,.0f}")
                 if self.viewer is not None:
-                    self.viewer.update(step, config.max_num_iterations, values)
+                    self.viewer.update(step, config.max_num_iterations, values, rays_per_second)
                 if step % config.steps_per_log == 0 or step == config.max_num_iterations - 1:
                     self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
                 self._maybe_evaluate(step)
@@ -138,6 +151,16 @@ class Trainer:
         if completed >= self.start_step:
             self.save_checkpoint(completed)
         self._export_mesh()
+
+    def _check_divergence(self, step: int, bad_steps: int) -> None:
+        """Skip a step with a NaN or infinite loss; stop when it keeps happening, without saving
+        (the last checkpoint on disk is the last good state)."""
+        print(f"warning: step {step}: NaN or infinite loss, step skipped", file=sys.stderr)
+        if bad_steps >= self.config.max_bad_steps:
+            raise CpastUserError(
+                f"training diverged: NaN or infinite loss {bad_steps} steps in a row (up to step {step}); "
+                f"the last good checkpoint is kept in {self.checkpoint_dir}"
+            )
 
     def _maybe_evaluate(self, step: int) -> None:
         config = self.config

@@ -3,6 +3,7 @@ run's progress. Model rendering from the browser camera is not there yet (issue 
 
 from __future__ import annotations
 
+import contextlib
 import socket
 from typing import Dict
 
@@ -69,7 +70,12 @@ class Viewer:
         keep = np.random.default_rng(0).permutation(len(positions))[:max_points]
         self.server.scene.add_point_cloud("/dense_points", positions[keep], colors[keep], point_size=0.005)
 
-    def update(self, step: int, max_steps: int, values: Dict[str, float]) -> None:
+    @contextlib.contextmanager
+    def training_step(self):
+        """Wraps one training step (the trainer's hook for pausing and render locking)."""
+        yield
+
+    def update(self, step: int, max_steps: int, values: Dict[str, float], rays_per_second: float) -> None:
         if step % self.update_every:
             return
         losses = ", ".join(f"{name} {value:.4f}" for name, value in values.items() if name.endswith("loss"))

@@ -1,0 +1,70 @@
+"""A NaN or infinite loss skips its step; repeated ones stop training and keep the last good checkpoint."""
+
+import copy
+import json
+from pathlib import Path
+
+import cv2  # noqa: F401  (before anything imports pycolmap)
+import pytest
+import torch
+
+from cpast_studio.scripts.train import prepare_config
+from cpast_studio.utils.errors import CpastUserError
+from method_configs import neus_w_fast
+
+DEMO = Path(__file__).resolve().parents[2] / "examples" / "theater"
+
+
+def tiny_trainer(output_dir: Path, steps: int, **trainer_options):
+    config = copy.deepcopy(neus_w_fast.config)
+    config.data, config.output_dir, config.timestamp = DEMO, output_dir, "run"
+    config.max_num_iterations, config.mesh_resolution, config.vis = steps, 0, "none"
+    config.steps_per_save, config.steps_per_log, config.steps_per_eval_batch = 2, 1, 0
+    config.machine.device_type = "cpu"
+    config.pipeline.datamanager.train_num_rays_per_batch = 32
+    config.pipeline.datamanager.dataparser.max_image_size = 48
+    for name, value in trainer_options.items():
+        setattr(config, name, value)
+    trainer = prepare_config(config).setup()
+    trainer.setup()
+    return trainer
+
+
+def poison_losses(trainer, bad_steps):
+    """Make the total loss NaN at `bad_steps` (a diverging batch)."""
+    get_loss = trainer.pipeline.get_train_loss_dict
+
+    def get_train_loss_dict(step):
+        outputs, losses, metrics = get_loss(step)
+        if step in bad_steps:
+            losses = {**losses, "rgb_loss": losses["rgb_loss"] * float("nan")}
+        return outputs, losses, metrics
+
+    trainer.pipeline.get_train_loss_dict = get_train_loss_dict
+
+
+def parameters(trainer):
+    return {name: value.detach().clone() for name, value in trainer.pipeline.named_parameters()}
+
+
+def test_a_nan_loss_skips_the_step_without_touching_the_weights(tmp_path):
+    trainer = tiny_trainer(tmp_path, steps=4)
+    poison_losses(trainer, bad_steps={1})
+    before = parameters(trainer)
+    assert trainer.train_iteration(1) is None
+    after = parameters(trainer)
+    assert all(torch.equal(before[name], after[name]) for name in before)
+    trainer.train()
+    logged = [json.loads(line)["step"] for line in (trainer.base_dir / "metrics.jsonl").read_text().splitlines()]
+    assert logged == [0, 2, 3]
+
+
+def test_repeated_nan_losses_stop_training_and_keep_the_last_good_checkpoint(tmp_path):
+    trainer = tiny_trainer(tmp_path, steps=20, max_bad_steps=3)
+    poison_losses(trainer, bad_steps=set(range(5, 20)))
+    with pytest.raises(CpastUserError, match="diverged: NaN or infinite loss 3 steps in a row"):
+        trainer.train()
+    checkpoints = sorted(p.name for p in trainer.checkpoint_dir.glob("*.ckpt"))
+    assert checkpoints == ["step-000000004.ckpt"]
+    payload = torch.load(trainer.checkpoint_dir / checkpoints[0], weights_only=False)
+    assert all(torch.isfinite(value).all() for value in payload["pipeline"].values() if value.is_floating_point())
