@@ -16,6 +16,7 @@ apply_exif_orientation=False)`, resizes it to the camera's size and undistorts i
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional
@@ -187,6 +188,10 @@ def _find_masks(masks_folder: Path, model: colmap_model.SparseModel) -> List[Opt
     for image, mask in zip(model.images, masks):
         if mask is not None:
             dataset_files.check_size_matches_camera(mask, (image.intrinsics.width, image.intrinsics.height), what="mask")
+    unused = dataset_files.unused_masks(masks_folder, [mask for mask in masks if mask is not None])
+    if unused:
+        print(f"warning: {masks_folder}: {len(unused)} mask(s) for no image of the COLMAP model, ignored "
+              f"(e.g. {unused[0].name})", file=sys.stderr)
     return masks
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 from cpast_studio.data.image_io import read_image_size
 from cpast_studio.utils.errors import CpastUserError
@@ -26,6 +26,15 @@ def mask_file(masks_folder: Path, name: str) -> Optional[Path]:
         if candidate.is_file():
             return candidate
     return None
+
+
+def unused_masks(masks_folder: Path, used: List[Path]) -> List[Path]:
+    """Mask files under `masks_folder` that belong to no model image (a photo COLMAP did not
+    register, or a typo in the name)."""
+    if not masks_folder.is_dir():
+        return []
+    used_set = {path.resolve() for path in used}
+    return sorted(path for path in masks_folder.rglob("*.png") if path.resolve() not in used_set)
 
 
 def check_size_matches_camera(path: Path, camera_size: Tuple[int, int], what: str = "image") -> Tuple[int, int]:

@@ -49,14 +49,19 @@ class Trainer:
 
     def setup(self) -> None:
         seed_everything(self.config.machine.seed, self.config.machine.deterministic)
+        # A bad checkpoint is reported before minutes go into loading photos.
+        checkpoint_file, checkpoint = None, None
+        if self.config.load_dir is not None:
+            checkpoint_file = find_checkpoint(self.config.load_dir, self.config.load_step)
+            checkpoint = load_checkpoint(checkpoint_file, self.device)
         self.pipeline = self.config.pipeline.setup(device=self.device, seed=self.config.machine.seed)
         self.optimizers = Optimizers(self.config.optimizers, self.pipeline.get_param_groups())
         attributes = TrainingCallbackAttributes(optimizers=self.optimizers, pipeline=self.pipeline)
         self.callbacks = self.pipeline.get_training_callbacks(attributes)
         use_scaler = self.config.mixed_precision and self.device.type == "cuda"
         self.grad_scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
-        if self.config.load_dir is not None:
-            self._load(self.config.load_dir)
+        if checkpoint is not None:
+            self._resume_from(checkpoint_file, checkpoint)
         self.base_dir.mkdir(parents=True, exist_ok=True)
         save_config(self.config, self.base_dir / "config.yml")
         self.pipeline.datamanager.train_dataparser_outputs.save_dataparser_transform(self.base_dir / "dataparser_transforms.json")
@@ -67,9 +72,11 @@ class Trainer:
             self.viewer = Viewer(self.config.viewer, self.pipeline)
             print(f"Viewer at {self.viewer.url}")
 
-    def _load(self, load_dir: Path) -> None:
-        payload = load_checkpoint(find_checkpoint(load_dir, self.config.load_step), self.device)
-        self.pipeline.load_state_dict(payload["pipeline"])
+    def _resume_from(self, path: Path, payload: dict) -> None:
+        try:
+            self.pipeline.load_state_dict(payload["pipeline"])
+        except RuntimeError as error:  # another method, or other field sizes
+            raise CpastUserError(f"{path}: does not fit this model ({str(error).splitlines()[0]})") from error
         self.optimizers.load_state_dict(payload["optimizers"], payload.get("schedulers", {}))
         if payload.get("scalers"):
             self.grad_scaler.load_state_dict(payload["scalers"])

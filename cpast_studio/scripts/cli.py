@@ -8,19 +8,35 @@ from typing import Callable
 
 from cpast_studio.utils.errors import CpastUserError
 
+DEBUG_FLAG = "--debug"
+"""Shows the traceback of a user error (any ns-* command; CPAST_DEBUG=1 does the same)."""
+
+
+def _take_debug_flag() -> bool:
+    debug = DEBUG_FLAG in sys.argv[1:]
+    sys.argv[1:] = [argument for argument in sys.argv[1:] if argument != DEBUG_FLAG]
+    return debug or bool(os.environ.get("CPAST_DEBUG"))
+
 
 def run_cli(main: Callable[[], None]) -> None:
-    """Run `main`; a CpastUserError prints `error: <message>` and exits 2 (the traceback only
-    with CPAST_DEBUG=1), Ctrl-C exits 130."""
+    """Run `main`; a user error (CpastUserError, or a file the OS refuses) prints
+    `error: <message>` and exits 2 (the traceback only with --debug), Ctrl-C exits 130."""
+    debug = _take_debug_flag()
     try:
         main()
-    except CpastUserError as error:
-        if os.environ.get("CPAST_DEBUG"):
+    except (CpastUserError, OSError) as error:
+        if debug:
             raise
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {_one_line(error)}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def _one_line(error: Exception) -> str:
+    if isinstance(error, OSError) and error.filename is not None:
+        return f"{error.filename}: {error.strerror or error}"
+    return " ".join(str(error).split())
 
 
 def run_command(command_type) -> None:

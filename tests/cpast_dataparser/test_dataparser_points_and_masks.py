@@ -36,6 +36,16 @@ def test_colmap_mask_name_wins_over_stem_and_subfolders_work(tmp_path):
     assert masks == [root / "masks" / "north" / "a.jpg.png", root / "masks" / "south" / "b.png"]
 
 
+def test_masks_of_images_not_in_the_model_are_ignored_with_a_warning(tmp_path, capsys):
+    root, *_ = make_dataset(tmp_path)
+    write_image(root / "masks" / "img_001.png.png", np.full((HEIGHT, WIDTH), 255, np.uint8))
+    write_image(root / "masks" / "unregistered photo é.jpg.png", np.full((HEIGHT // 2, WIDTH), 255, np.uint8))
+    masks = parse(root).mask_filenames
+    assert [m.name for m in masks if m is not None] == ["img_001.png.png"]
+    warning = capsys.readouterr().err.strip()
+    assert warning == f"warning: {root / 'masks'}: 1 mask(s) for no image of the COLMAP model, ignored (e.g. unregistered photo é.jpg.png)"
+
+
 def test_mask_of_wrong_shape(tmp_path):
     root, *_ = make_dataset(tmp_path)
     write_image(root / "masks" / "img_001.png.png", np.ones((10, 50), np.uint8))
