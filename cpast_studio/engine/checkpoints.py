@@ -24,6 +24,8 @@ def save_checkpoint(checkpoint_dir: Path, step: int, payload: Dict[str, Any], ke
     checkpoint_dir = Path(checkpoint_dir)
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
     target = checkpoint_path(checkpoint_dir, step)
+    for stale in checkpoint_dir.glob(".step-*.tmp"):  # left by a run killed while writing
+        stale.unlink(missing_ok=True)
     handle, temporary = tempfile.mkstemp(dir=checkpoint_dir, prefix=".step-", suffix=".tmp")
     try:
         with os.fdopen(handle, "wb") as file:
@@ -31,6 +33,7 @@ def save_checkpoint(checkpoint_dir: Path, step: int, payload: Dict[str, Any], ke
             file.flush()
             os.fsync(file.fileno())
         os.replace(temporary, target)
+        _fsync_directory(checkpoint_dir)  # the rename itself survives a power cut
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
@@ -39,6 +42,14 @@ def save_checkpoint(checkpoint_dir: Path, step: int, payload: Dict[str, Any], ke
             if older != target:
                 older.unlink(missing_ok=True)
     return target
+
+
+def _fsync_directory(directory: Path) -> None:
+    handle = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(handle)
+    finally:
+        os.close(handle)
 
 
 def find_checkpoint(checkpoint_dir: Path, step: Optional[int] = None) -> Path:

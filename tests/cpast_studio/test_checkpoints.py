@@ -29,3 +29,19 @@ def test_corrupt_checkpoint_is_a_user_error(tmp_path):
         load_checkpoint(find_checkpoint(tmp_path), torch.device("cpu"))
     with pytest.raises(CpastUserError, match="no checkpoint"):
         find_checkpoint(tmp_path / "missing")
+
+
+def test_a_write_killed_halfway_leaves_the_previous_checkpoint_and_is_cleaned_up(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, 1, {"step": 1, "pipeline": {"w": torch.ones(3)}}, keep_only_latest=True)
+    (tmp_path / ".step-killed.tmp").write_bytes(b"half a checkpoint from a SIGKILLed run")
+
+    def crash_mid_write(payload, file):
+        file.write(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", crash_mid_write)
+    with pytest.raises(OSError):
+        save_checkpoint(tmp_path, 2, {"step": 2, "pipeline": {"w": torch.zeros(3)}}, keep_only_latest=True)
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step-000000001.ckpt"]
+    assert load_checkpoint(find_checkpoint(tmp_path), torch.device("cpu"))["pipeline"]["w"].tolist() == [1.0] * 3
