@@ -13,6 +13,7 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
+from cpast_studio.engine import distributed
 from cpast_studio.engine.callbacks import TrainingCallbackAttributes, TrainingCallbackLocation
 from cpast_studio.engine.checkpoints import find_checkpoint, load_checkpoint, save_checkpoint
 from cpast_studio.engine.optimizers import Optimizers
@@ -22,10 +23,11 @@ from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.progress import progress_bar
 
 
-def select_device(device_type: str) -> torch.device:
+def select_device(device_type: str, local_rank: int = 0) -> torch.device:
+    """The device of this process; with several processes, GPU number `local_rank`."""
     if device_type == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device_type)
+        device_type = "cuda" if torch.cuda.is_available() else "cpu"
+    return torch.device("cuda", local_rank) if device_type == "cuda" else torch.device(device_type)
 
 
 def seed_everything(seed: int, deterministic: bool) -> None:
@@ -41,7 +43,9 @@ def seed_everything(seed: int, deterministic: bool) -> None:
 class Trainer:
     def __init__(self, config: TrainerConfig):
         self.config = config
-        self.device = select_device(config.machine.device_type)
+        self.rank, self.world_size = distributed.get_rank(), distributed.get_world_size()
+        self.is_main = self.rank == 0  # the one process that writes files and talks to the user
+        self.device = select_device(config.machine.device_type, distributed.get_local_rank())
         self.base_dir = config.get_base_dir()
         self.checkpoint_dir = config.get_checkpoint_dir()
         self.start_step = 0
@@ -54,7 +58,11 @@ class Trainer:
         if self.config.load_dir is not None:
             checkpoint_file = find_checkpoint(self.config.load_dir, self.config.load_step)
             checkpoint = load_checkpoint(checkpoint_file, self.device)
-        self.pipeline = self.config.pipeline.setup(device=self.device, seed=self.config.machine.seed)
+        # Each replica draws its own rays (seed + rank); the weights start equal (rank 0's).
+        self.pipeline = self.config.pipeline.setup(device=self.device, seed=self.config.machine.seed + self.rank)
+        if self.world_size > 1:
+            distributed.broadcast_parameters(self.pipeline)
+        torch.manual_seed(self.config.machine.seed + self.rank)  # the same streams as one process on rank 0
         self.optimizers = Optimizers(self.config.optimizers, self.pipeline.get_param_groups())
         attributes = TrainingCallbackAttributes(optimizers=self.optimizers, pipeline=self.pipeline)
         self.callbacks = self.pipeline.get_training_callbacks(attributes)
@@ -62,10 +70,12 @@ class Trainer:
         self.grad_scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
         if checkpoint is not None:
             self._resume_from(checkpoint_file, checkpoint)
+        self.viewer = None
+        if not self.is_main:
+            return
         self.base_dir.mkdir(parents=True, exist_ok=True)
         save_config(self.config, self.base_dir / "config.yml")
         self.pipeline.datamanager.train_dataparser_outputs.save_dataparser_transform(self.base_dir / "dataparser_transforms.json")
-        self.viewer = None
         if self.config.vis == "viewer":
             from cpast_studio.viewer.viewer import Viewer
 
@@ -80,12 +90,19 @@ class Trainer:
         self.optimizers.load_state_dict(payload["optimizers"], payload.get("schedulers", {}))
         if payload.get("scalers"):
             self.grad_scaler.load_state_dict(payload["scalers"])
-        if "rng" in payload:
+        if "rng" in payload and self.is_main:
             torch.set_rng_state(payload["rng"]["torch"])
             self.pipeline.datamanager.generator.set_state(payload["rng"]["sampler"])
+        elif self.world_size > 1:  # the checkpoint holds rank 0's streams: the others start new ones
+            seed = self.config.machine.seed + self.rank + 1_000_003 * (payload["step"] + 1)
+            torch.manual_seed(seed)
+            self.pipeline.datamanager.generator.manual_seed(seed)
         self.start_step = payload["step"] + 1
 
-    def save_checkpoint(self, step: int) -> Path:
+    def save_checkpoint(self, step: int) -> Optional[Path]:
+        """Rank 0 writes the checkpoint; the others write nothing."""
+        if not self.is_main:
+            return None
         payload = {
             "step": step,
             "pipeline": self.pipeline.state_dict(),
@@ -104,9 +121,14 @@ class Trainer:
         with torch.autocast(device_type=self.device.type, enabled=autocast):
             _, losses, metrics = self.pipeline.get_train_loss_dict(step)
             total_loss = sum(losses.values())
-        if not torch.isfinite(total_loss):
+        if self.world_size == 1 and not torch.isfinite(total_loss):
             return None
         self.grad_scaler.scale(total_loss).backward()
+        logged_loss = float(total_loss.detach())
+        if self.world_size > 1:
+            all_finite, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
+            if not all_finite:
+                return None  # a NaN on any replica: all of them skip the step together
         self.optimizers.optimizer_step_all(self.grad_scaler if self.grad_scaler.is_enabled() else None)
         if self.grad_scaler.is_enabled():
             self.grad_scaler.update()
@@ -115,13 +137,13 @@ class Trainer:
             callback.run_callback_at_location(step, TrainingCallbackLocation.AFTER_TRAIN_ITERATION)
         values = {name: float(value.detach()) for name, value in losses.items()}
         values.update({name: float(value.detach()) for name, value in metrics.items()})
-        values["loss"] = float(total_loss.detach())
+        values["loss"] = logged_loss  # over all replicas' rays
         return values
 
     def train(self) -> None:
         config = self.config
         steps = range(self.start_step, config.max_num_iterations)
-        rays_per_step = config.pipeline.datamanager.train_num_rays_per_batch
+        rays_per_step = config.pipeline.datamanager.train_num_rays_per_batch * self.world_size
         bar = progress_bar(steps, "Training", unit="step", initial=self.start_step, total=config.max_num_iterations)
         started = time.perf_counter()
         completed = self.start_step - 1  # the last step whose update finished
@@ -145,6 +167,7 @@ class Trainer:
                     self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
                 self._maybe_evaluate(step)
                 if step > self.start_step and step % config.steps_per_save == 0:
+                    self._check_replicas_in_sync(step)
                     self.save_checkpoint(step)
         except KeyboardInterrupt:
             bar.close()
@@ -156,8 +179,10 @@ class Trainer:
                 self.viewer.stop()
         bar.close()
         if completed >= self.start_step:
+            self._check_replicas_in_sync(completed)
             self.save_checkpoint(completed)
-        self._export_mesh()
+        if self.is_main:
+            self._export_mesh()
 
     def _check_divergence(self, step: int, bad_steps: int) -> None:
         """Skip a step with a NaN or infinite loss; stop when it keeps happening, without saving
@@ -169,9 +194,19 @@ class Trainer:
                 f"the last good checkpoint is kept in {self.checkpoint_dir}"
             )
 
+    def _check_replicas_in_sync(self, step: int) -> None:
+        """With several processes: all hold the same weights (logged, and checked)."""
+        if self.world_size == 1:
+            return
+        checksums = distributed.replica_checksums(self.pipeline)
+        if self.is_main:
+            self._log(step, {"replica_weight_checksums": checksums})
+        if len(set(checksums)) != 1:
+            raise RuntimeError(f"step {step}: the replicas' weights differ (checksums {checksums})")
+
     def _maybe_evaluate(self, step: int) -> None:
         config = self.config
-        if self.pipeline.datamanager.num_eval_images == 0 or step == 0:
+        if not self.is_main or self.pipeline.datamanager.num_eval_images == 0 or step == 0:
             return
         if config.steps_per_eval_batch and step % config.steps_per_eval_batch == 0:
             _, losses, metrics = self.pipeline.get_eval_loss_dict(step)
@@ -188,6 +223,8 @@ class Trainer:
             self._log(step, {f"eval_all/{k}": v for k, v in metrics.items()})
 
     def _log(self, step: int, values: Dict[str, float]) -> None:
+        if not self.is_main:
+            return
         with open(self.base_dir / "metrics.jsonl", "a", encoding="utf-8") as file:
             file.write(json.dumps({"step": step, **values}) + "\n")
 

@@ -13,9 +13,10 @@ DEBUG_FLAG = "--debug"
 
 
 def _take_debug_flag() -> bool:
-    debug = DEBUG_FLAG in sys.argv[1:]
-    sys.argv[1:] = [argument for argument in sys.argv[1:] if argument != DEBUG_FLAG]
-    return debug or bool(os.environ.get("CPAST_DEBUG"))
+    if DEBUG_FLAG in sys.argv[1:]:
+        sys.argv[1:] = [argument for argument in sys.argv[1:] if argument != DEBUG_FLAG]
+        os.environ["CPAST_DEBUG"] = "1"  # for the processes a multi-device run starts
+    return bool(os.environ.get("CPAST_DEBUG"))
 
 
 def run_cli(main: Callable[[], None]) -> None:

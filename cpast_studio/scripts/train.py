@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from cpast_studio.engine.trainer_config import TrainerConfig
@@ -10,25 +11,40 @@ from cpast_studio.utils.errors import CpastUserError
 
 
 def prepare_config(config: TrainerConfig) -> TrainerConfig:
-    """Apply the top-level shortcuts (--data) and keep schedules in step with the run length."""
+    """Apply the top-level shortcuts (--data, --vis auto) and keep schedules in step with the run length."""
     dataparser = config.pipeline.datamanager.dataparser
     if config.data is not None:
         dataparser.data = config.data
     config.data = Path(dataparser.data)
     if not config.data.is_dir():
         raise CpastUserError(f"{config.data}: data folder not found")
+    if config.machine.num_devices < 1:
+        raise CpastUserError(f"--machine.num-devices must be at least 1, got {config.machine.num_devices}")
     for group in config.optimizers.values():
         scheduler = group.get("scheduler")
         if scheduler is not None and hasattr(scheduler, "max_steps"):
             scheduler.max_steps = config.max_num_iterations
+    if config.vis == "auto":
+        config.vis = "viewer" if sys.stdout.isatty() else "none"
     config.set_timestamp()
     return config
 
 
 def train(config: TrainerConfig) -> None:
-    trainer = prepare_config(config).setup()
+    from cpast_studio.engine import distributed  # imports torch: not for --help
+
+    config = prepare_config(config)
+    if config.machine.num_devices > 1 or distributed.launched_by_torchrun():
+        distributed.launch(config, train_one_process)
+    else:
+        train_one_process(config)
+
+
+def train_one_process(config: TrainerConfig) -> None:
+    trainer = config.setup()
     trainer.setup()
-    print(f"Run folder: {trainer.base_dir}")
+    if trainer.is_main:
+        print(f"Run folder: {trainer.base_dir}")
     trainer.train()
 
 

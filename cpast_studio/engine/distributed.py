@@ -1,0 +1,116 @@
+"""Data-parallel training over torch.distributed: start the processes, know the rank, average
+the gradients (NCCL on GPUs, gloo on the CPU).
+
+Gradients are averaged with one all-reduce over a flat buffer after the backward pass, the
+reduction DDP performs, done explicitly because NeuS losses use the field outside the model's
+forward (the geometry loss, the eikonal term), which DDP's per-parameter hooks do not expect.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+from typing import Callable, Iterable, Tuple
+
+import torch
+import torch.distributed as dist
+
+TORCHRUN_VARIABLES = ("RANK", "WORLD_SIZE", "LOCAL_RANK")
+
+
+def launched_by_torchrun() -> bool:
+    return all(name in os.environ for name in TORCHRUN_VARIABLES)
+
+
+def get_rank() -> int:
+    return dist.get_rank() if dist.is_initialized() else 0
+
+
+def get_world_size() -> int:
+    return dist.get_world_size() if dist.is_initialized() else 1
+
+
+def get_local_rank() -> int:
+    return int(os.environ.get("LOCAL_RANK", get_rank()))
+
+
+def launch(config, train_one: Callable) -> None:
+    """Run `train_one(config)` in `config.machine.num_devices` processes: the ones torchrun
+    started, or as many spawned here."""
+    if launched_by_torchrun():
+        _run_process(int(os.environ["LOCAL_RANK"]), int(os.environ["WORLD_SIZE"]), "env://", config, train_one)
+        return
+    import torch.multiprocessing as mp
+
+    world_size = config.machine.num_devices
+    init_method = f"tcp://127.0.0.1:{_free_port()}"
+    try:
+        mp.spawn(_run_process, args=(world_size, init_method, config, train_one), nprocs=world_size, join=True)
+    except mp.ProcessExitedException as error:
+        sys.exit(error.exit_code if error.exit_code and error.exit_code > 0 else 1)  # rank 0 said why
+
+
+def _run_process(local_rank: int, world_size: int, init_method: str, config, train_one: Callable) -> None:
+    from cpast_studio.utils.errors import CpastUserError
+
+    rank = int(os.environ.setdefault("RANK", str(local_rank)))  # progress bars show on rank 0 only
+    use_cuda = config.machine.device_type != "cpu" and torch.cuda.is_available()
+    if use_cuda:
+        torch.cuda.set_device(local_rank)
+    else:  # share the cores instead of oversubscribing them
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world_size))
+    dist.init_process_group("nccl" if use_cuda else "gloo", init_method=init_method, rank=rank, world_size=world_size)
+    try:
+        config.timestamp = _broadcast(config.timestamp)  # one run folder, even under torchrun
+        train_one(config)
+    except CpastUserError as error:
+        if os.environ.get("CPAST_DEBUG"):
+            raise
+        if rank == 0:
+            print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
+        sys.exit(2)
+    finally:
+        dist.destroy_process_group()
+
+
+def _broadcast(value):
+    holder = [value]
+    dist.broadcast_object_list(holder, src=0)
+    return holder[0]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def broadcast_parameters(module: torch.nn.Module) -> None:
+    """Every replica starts from rank 0's weights."""
+    for tensor in list(module.parameters()) + list(module.buffers()):
+        dist.broadcast(tensor.data, src=0)
+
+
+def average_gradients(parameters: Iterable[torch.nn.Parameter], loss: torch.Tensor) -> Tuple[bool, float]:
+    """Average the gradients over all replicas in place. Returns whether every replica's loss
+    and gradients were finite (the same answer on all of them) and the mean loss."""
+    parameters = [p for p in parameters if p.requires_grad]
+    grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in parameters]
+    flat = torch.cat([g.reshape(-1).float() for g in grads] + [loss.detach().reshape(1).float()])  # [num_values + 1]
+    dist.all_reduce(flat)
+    flat /= get_world_size()
+    offset = 0
+    for parameter, grad in zip(parameters, grads):
+        count = grad.numel()
+        parameter.grad = flat[offset : offset + count].view_as(grad).to(grad.dtype)
+        offset += count
+    return bool(torch.isfinite(flat).all()), float(flat[-1])
+
+
+def replica_checksums(module: torch.nn.Module) -> list:
+    """Each replica's sum of all weights (float64), gathered: equal when the replicas are in sync."""
+    checksum = torch.stack([p.detach().double().sum() for p in module.parameters()]).sum().reshape(1)
+    gathered = [torch.zeros_like(checksum) for _ in range(get_world_size())]
+    dist.all_gather(gathered, checksum.to(next(module.parameters()).device))
+    return [float(value) for value in gathered]

@@ -1,0 +1,79 @@
+"""Data-parallel training on 2 CPU processes over gloo (spawned by ns-train, or by torchrun):
+the replicas stay in sync, each draws its own rays, and the checkpoint resumes in one process."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "examples" / "theater"
+BIN = Path(sys.executable).parent
+TINY_RUN = (
+    "neus-w-fast", "--data", DEMO, "--experiment-name", "ddp", "--vis", "none", "--machine.device-type", "cpu",
+    "--steps-per-save", 2, "--steps-per-log", 1, "--mesh-resolution", 0, "--steps-per-eval-batch", 0,
+    "--pipeline.datamanager.train-num-rays-per-batch", 64, "--pipeline.datamanager.dataparser.max-image-size", 48,
+    "--pipeline.model.num-samples", 16, "--pipeline.model.num-importance", 8,
+)
+
+
+def run(command, *args):
+    result = subprocess.run([*map(str, command), *map(str, TINY_RUN), *map(str, args)], capture_output=True, text=True,
+                            cwd=REPO, timeout=300, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def metrics(run_dir: Path):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def losses_by_step(run_dir: Path):
+    return {m["step"]: m["loss"] for m in metrics(run_dir) if "loss" in m}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    output = tmp_path_factory.mktemp("runs")
+    run([BIN / "ns-train"], "--output-dir", output, "--timestamp", "single", "--max-num-iterations", 4)
+    run([BIN / "ns-train"], "--output-dir", output, "--timestamp", "two", "--max-num-iterations", 4, "--machine.num-devices", 2)
+    return output / "ddp" / "neus-w-fast"
+
+
+def test_two_processes_stay_in_sync_and_log_once(runs):
+    two = runs / "two"
+    assert sorted(losses_by_step(two)) == [0, 1, 2, 3]
+    assert len([m for m in metrics(two) if "loss" in m]) == 4  # rank 0 alone writes
+    checksums = [m["replica_weight_checksums"] for m in metrics(two) if "replica_weight_checksums" in m]
+    assert [len(c) for c in checksums] == [2, 2] and all(c[0] == c[1] for c in checksums)
+    assert sorted(p.name for p in (two / "nerfstudio_models").glob("*.ckpt")) == ["step-000000003.ckpt"]
+
+
+def test_each_process_draws_its_own_rays(runs):
+    # Same seed and the same starting weights: the step-0 loss over both processes' rays equals
+    # the single process's (rank 0's rays) only if the second process drew the very same samples.
+    single, two = losses_by_step(runs / "single"), losses_by_step(runs / "two")
+    assert two[0] != pytest.approx(single[0], rel=1e-6)
+    assert two[0] == pytest.approx(single[0], rel=0.5)  # but the same kind of loss
+
+
+def test_the_checkpoint_resumes_in_a_single_process(runs, tmp_path):
+    run([BIN / "ns-train"], "--output-dir", tmp_path, "--timestamp", "resumed", "--max-num-iterations", 6,
+        "--load-dir", runs / "two" / "nerfstudio_models")
+    resumed = tmp_path / "ddp" / "neus-w-fast" / "resumed"
+    assert sorted(losses_by_step(resumed)) == [4, 5]
+    payload = torch.load(resumed / "nerfstudio_models" / "step-000000005.ckpt", weights_only=False)
+    assert payload["step"] == 5
+
+
+def test_torchrun_launch_shares_one_run_folder(tmp_path):
+    run([BIN / "torchrun", "--standalone", "--nproc-per-node", 2, BIN / "ns-train"], "--output-dir", tmp_path,
+        "--max-num-iterations", 2)
+    run_dirs = list((tmp_path / "ddp" / "neus-w-fast").iterdir())
+    assert len(run_dirs) == 1
+    checksums = [m["replica_weight_checksums"] for m in metrics(run_dirs[0]) if "replica_weight_checksums" in m]
+    assert checksums and all(len(c) == 2 and c[0] == c[1] for c in checksums)
