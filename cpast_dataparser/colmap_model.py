@@ -64,6 +64,9 @@ def find_model_folder(data: Path, override: Optional[Path]) -> Path:
     hint = ""
     if _has_photos(data / "images"):
         hint = f" Photos found in {data / 'images'}: run `ns-process-data images --data {data} --output-dir {data}` to compute camera poses."
+    elif _has_photos(data):
+        hint = (f" Photos found in {data}: run `ns-process-data images --data {data} --output-dir {data}-workspace` to compute "
+                f"camera poses, then train with --data {data}-workspace.")
     raise CpastUserError(f"{data}: no COLMAP sparse model found (looked in {looked_in}).{hint}")
 
 
