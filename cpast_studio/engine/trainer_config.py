@@ -49,8 +49,9 @@ class TrainerConfig(InstantiateConfig):
     """Resume from the checkpoints in this folder (a run's nerfstudio_models/)."""
     load_step: Optional[int] = None
     """Step to resume from; the latest when not given."""
-    vis: Literal["viewer", "none"] = "none"
-    """'viewer' serves a live web viewer (viser) during training."""
+    vis: Literal["auto", "viewer", "none"] = "auto"
+    """'viewer' serves a live web viewer (viser) during training; 'auto' is viewer when the
+    output is a terminal (as nerfstudio) and none in scripts and CI."""
     viewer: ViewerConfig = field(default_factory=ViewerConfig)
     """Web viewer settings."""
     machine: MachineConfig = field(default_factory=MachineConfig)
