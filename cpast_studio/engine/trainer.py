@@ -165,7 +165,8 @@ class Trainer:
                     self.viewer.update(step, config.max_num_iterations, values, rays_per_second)
                 if step % config.steps_per_log == 0 or step == config.max_num_iterations - 1:
                     self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
-                self._maybe_evaluate(step)
+                with self.viewer.exclusive_model() if self.viewer is not None else contextlib.nullcontext():
+                    self._maybe_evaluate(step)  # switches the model to eval mode: not while the viewer renders
                 if step > self.start_step and step % config.steps_per_save == 0:
                     self._check_replicas_in_sync(step)
                     self.save_checkpoint(step)
