@@ -87,7 +87,40 @@ class SDFNetwork(nn.Module):
         last.bias[0] = offset
 
     def forward(self, positions: Tensor) -> Tuple[Tensor, Tensor]:  # [n, 3] -> [n, 1], [n, f]
-        inputs = torch.cat([positions, self.encoding(positions)], dim=-1)
+        return self.mlp(positions, self.encoding(positions))
+
+    def forward_with_gradient(self, positions: Tensor, create_graph: bool) -> Tuple[Tensor, Tensor, Tensor]:
+        """SDF [n, 1], features [n, f] and dSDF/dx [n, 3] (create_graph: differentiable, for
+        the eikonal term), by the config's gradient_mode."""
+        if self.config.gradient_mode == "finite_difference":
+            return self._finite_difference_gradient(positions)
+        return self._analytic_gradient(positions, create_graph)
+
+    def _finite_difference_gradient(self, positions: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
+        """Central differences over 6 more SDF queries, in one batch; differentiable to first order."""
+        step = self.config.finite_difference_step
+        axes = torch.eye(3, device=positions.device, dtype=positions.dtype)
+        offsets = torch.stack([axes, -axes], dim=1).reshape(6, 3) * step  # [6, 3]: +x, -x, +y, -y, +z, -z
+        probes = (positions[None] + offsets[:, None]).reshape(-1, 3)  # [6 n, 3]
+        sdf, features = self(torch.cat([positions, probes]))
+        count = positions.shape[0]
+        pairs = sdf[count:, 0].view(3, 2, count)
+        gradients = ((pairs[:, 0] - pairs[:, 1]) / (2 * step)).t()  # [n, 3]
+        return sdf[:count], features[:count], gradients
+
+    def _analytic_gradient(self, positions: Tensor, create_graph: bool) -> Tuple[Tensor, Tensor, Tensor]:
+        """Autograd through the MLP, then the encoding's own spatial vector-Jacobian product
+        (the hash grid's is hand-written)."""
+        with torch.enable_grad():
+            positions = positions.detach().requires_grad_(True)
+            encoded, spatial_vjp = self.encoding.encode_with_spatial_vjp(positions)
+            sdf, features = self.mlp(positions, encoded)
+            direct, through_encoding = torch.autograd.grad(sdf, [positions, encoded], torch.ones_like(sdf), create_graph=create_graph)
+            gradients = direct + spatial_vjp(through_encoding, create_graph)
+        return sdf, features, gradients
+
+    def mlp(self, positions: Tensor, encoded: Tensor) -> Tuple[Tensor, Tensor]:  # [n, 3], [n, e] -> [n, 1], [n, f]
+        inputs = torch.cat([positions, encoded], dim=-1)
         hidden = inputs
         for index, layer in enumerate(self.layers):
             if index in self.config.skip_layers:
@@ -142,11 +175,7 @@ class SDFField(Field):
 
     def sdf_features_gradients(self, positions: Tensor, create_graph: bool) -> Tuple[Tensor, Tensor, Tensor]:
         """SDF [n, 1], features [n, f] and dSDF/dx [n, 3] (create_graph for the eikonal loss)."""
-        with torch.enable_grad():
-            positions = positions.detach().requires_grad_(True)
-            sdf, features = self.sdf_network(positions)
-            (gradients,) = torch.autograd.grad(sdf, positions, torch.ones_like(sdf), create_graph=create_graph)
-        return sdf, features, gradients
+        return self.sdf_network.forward_with_gradient(positions, create_graph)
 
     def appearance(self, image_indices: Optional[Tensor], count: int) -> Tensor:  # -> [count, a]
         """Embeddings of the given images, or the average embedding (inference, as the paper)."""

@@ -42,6 +42,10 @@ class SDFFieldConfig:
     """Coarsest grid resolution (instant-ngp: 16)."""
     hash_max_resolution: int = 2048
     """Finest grid resolution over the unit cube (instant-ngp: 2048)."""
+    gradient_mode: Literal["analytic", "finite_difference"] = "analytic"
+    """dSDF/dx for normals and the eikonal term: 'analytic' is exact and the fastest on the CPU hash grid (its double backward is hand-written); 'finite_difference' takes central differences over 6 more SDF queries (about 3x the analytic step's cost there), first order only, and smooths over one step, which spreads the eikonal term over more grid cells (Neuralangelo, instant-nsr-pl)."""
+    finite_difference_step: float = 0.004
+    """Step of the central differences in the normalized frame: about one cell of the finest level of the CPU hash grid (2 / 512), as Neuralangelo ties it to the grid."""
     geometric_init: bool = True
     """Start from a sphere SDF so rays see a surface from step one (SAL / NeuS)."""
     init_radius: float = 0.5

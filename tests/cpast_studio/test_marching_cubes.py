@@ -124,9 +124,75 @@ def test_sdf_fn_gets_batches_on_the_device():
         return sphere_sdf(points)[:, None]  # [n, 1] is accepted too
 
     extract_mesh(recording_sdf, None, resolution=32, block_size=16, batch_size=1000, device="cpu",
-                 progress=False)
+                 progress=False, coarse_stride=0)
     assert max(batch_sizes) <= 1000
-    assert sum(batch_sizes) == 8 * 17**3  # 8 blocks of 17^3 vertices each
+    assert sum(batch_sizes) == 8 * 17**3  # 8 blocks of 17^3 vertices each, no coarse pass
+
+
+def counting(sdf_fn, counts):
+    def counted(points):
+        counts.append(points.shape[0])
+        return sdf_fn(points)
+
+    return counted
+
+
+def assert_same_mesh(a, b):
+    assert len(a.faces) > 0
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+
+
+def small_spheres_sdf(points):  # [n, 3] -> [n], exact: 12 spheres of radius 0.04..0.15 anywhere
+    generator = torch.Generator().manual_seed(3)
+    centers = torch.rand(12, 3, generator=generator) * 1.4 - 0.7
+    radii = torch.rand(12, generator=generator) * 0.11 + 0.04
+    return ((points[:, None, :] - centers).norm(dim=-1) - radii).min(dim=1).values
+
+
+@pytest.mark.parametrize(
+    "sdf_fn, resolution, block_size, sphere_radius",
+    [(small_spheres_sdf, 96, 32, 1.0), (sphere_sdf, 50, 16, 1.0), (box_sdf, 64, 16, None), (box_sdf, 64, 16, 0.8)],
+)
+def test_coarse_pass_samples_near_the_surface_only_and_changes_nothing(sdf_fn, resolution, block_size, sphere_radius):
+    full_counts, coarse_counts = [], []
+    options = dict(resolution=resolution, block_size=block_size, sphere_radius=sphere_radius, progress=False)
+    full = extract_mesh(counting(sdf_fn, full_counts), None, coarse_stride=0, **options)
+    coarse = extract_mesh(counting(sdf_fn, coarse_counts), None, coarse_stride=2, **options)
+    assert_same_mesh(coarse, full)
+    assert coarse.is_watertight and coarse.is_winding_consistent
+    assert sum(coarse_counts) < 0.6 * sum(full_counts)
+
+
+def test_coarse_pass_skips_solid_and_empty_blocks():
+    meshed = []
+    marching_cubes = mc.measure.marching_cubes
+
+    def counting_marching_cubes(volume, *args, **kwargs):
+        meshed.append(volume.shape)
+        return marching_cubes(volume, *args, **kwargs)
+
+    big = lambda p: p.norm(dim=-1) - 0.9  # noqa: E731  a sphere filling most blocks
+    options = dict(resolution=64, block_size=8, progress=False)
+    counts = []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(mc.measure, "marching_cubes", counting_marching_cubes)
+        coarse = extract_mesh(counting(big, counts), None, coarse_stride=2, **options)
+    full = extract_mesh(big, None, coarse_stride=0, **options)
+    assert_same_mesh(coarse, full)
+    assert len(meshed) < 0.7 * 8**3  # the inside and the corners outside the sphere are skipped
+    assert sum(counts) < 0.6 * 8**3 * 9**3  # the full grid: 8^3 blocks of 9^3 vertices
+
+
+def test_coarse_pass_is_only_as_safe_as_its_lipschitz_bound():
+    """A surface that the SDF hides from the coarse samples (|grad| far above the bound) is lost:
+    the bound is an assumption, and a steep enough SDF breaks it."""
+    def steep(points):  # [n, 3] -> [n]: a sphere of radius 0.1 whose SDF rises 40 times too fast
+        return 40.0 * ((points - 0.33).norm(dim=-1) - 0.1)
+
+    options = dict(resolution=64, block_size=16, progress=False)
+    assert len(extract_mesh(steep, None, coarse_stride=0, **options).faces) > 0
+    assert len(extract_mesh(steep, None, coarse_stride=8, lipschitz_bound=50.0, **options).faces) > 0
+    assert len(extract_mesh(steep, None, coarse_stride=8, lipschitz_bound=2.0, **options).faces) == 0
 
 
 def test_vertex_colors_come_from_color_fn():
