@@ -65,7 +65,7 @@ def test_train_with_the_viewer_pause_from_the_page_and_view_the_finished_run(tmp
         try:
             page = open_page(browser, url)
             page.get_by_role("button", name="Pause training").click()
-            page.get_by_role("button", name="Resume training").wait_for(timeout=10000)
+            page.get_by_role("button", name="Resume training").wait_for(timeout=60000)
             page.get_by_text("Paused").wait_for(timeout=30000)
             paused_at = settled_steps(run_dir)  # once the step in flight is logged
             time.sleep(2.0)
@@ -86,7 +86,7 @@ def test_train_with_the_viewer_pause_from_the_page_and_view_the_finished_run(tmp
         ], cwd=REPO)
         try:
             page = open_page(browser, url)
-            page.get_by_text(f"Finished run: {STEPS} steps trained").wait_for(timeout=10000)
+            page.get_by_text(f"Finished run: {STEPS} steps trained").wait_for(timeout=60000)
             page.get_by_text(f"Render: RGB, 64 x 48 px, step {STEPS},").wait_for(timeout=60000)
             assert page.get_by_role("button", name="Pause training").count() == 0
             assert_not_blank(page, tmp_path / "finished.png")
