@@ -16,7 +16,7 @@ from cpast_method.model_components.neus_rendering import neus_alphas, weights_fr
 from cpast_method.model_components.neus_sampler import NeuSSampler
 from cpast_method.model_components.proposal_sampler import ProposalSampler, interlevel_loss
 from cpast_method.models.neus_w_config import NeuSWModelConfig
-from cpast_studio.cameras.rays import RayBundle
+from cpast_studio.cameras.rays import APPEARANCE_INDEX, RayBundle
 from cpast_studio.data.batch import BatchKey
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
@@ -86,8 +86,11 @@ class NeuSWModel(Model):
         return [TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_cos_anneal)]
 
     def _appearance_indices(self, ray_bundle: RayBundle) -> Optional[Tensor]:
-        """Training rays use their photo's embedding; rendering uses the average (as the paper)."""
-        return ray_bundle.camera_indices[:, 0] if self.training else None
+        """Training rays use their photo's embedding; rendering uses the average (as the paper),
+        or the photo a viewer asks for."""
+        if self.training:
+            return ray_bundle.camera_indices[:, 0]
+        return ray_bundle.metadata.get(APPEARANCE_INDEX)
 
     def _sample(self, ray_bundle: RayBundle, nears: Tensor, fars: Tensor):
         """Intervals inside the sphere (RaySamples), and the proposal levels if any."""

@@ -7,6 +7,10 @@ from typing import Dict, Optional
 
 from torch import Tensor
 
+APPEARANCE_INDEX = "appearance_index"
+"""RayBundle.metadata key: the photo whose appearance embedding renders these rays (long [num_rays]);
+absent: the average embedding."""
+
 
 @dataclass
 class RaySamples:

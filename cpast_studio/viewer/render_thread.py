@@ -16,13 +16,11 @@ import torch
 from torch import Tensor
 
 from cpast_studio.cameras.cameras import Cameras
+from cpast_studio.cameras.rays import APPEARANCE_INDEX
 from cpast_studio.viewer.model_lock import ModelLock, inference_mode
 from cpast_studio.viewer.pictures import RENDER_MODES, composite_depth, to_uint8
 from cpast_studio.viewer.view_cameras import ViewState, image_size, ray_cosines, view_camera
 
-APPEARANCE_INDEX = "appearance_index"
-"""RayBundle.metadata key: long [num_rays], the training photo whose appearance embedding to
-render with; a model that reads it at inference shows that photo's look (default: the average)."""
 STILL_AFTER_S = 0.3  # a camera unchanged this long has stopped: render it refined
 POLL_S = 0.1  # how often the thread looks for work without being woken
 CHUNK_SHARE_OF_STEP = 0.5  # a render chunk takes about this share of a training step

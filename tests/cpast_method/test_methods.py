@@ -5,7 +5,7 @@ import torch
 import tyro
 
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
-from cpast_studio.cameras.rays import RayBundle
+from cpast_studio.cameras.rays import APPEARANCE_INDEX, RayBundle
 from cpast_studio.data.batch import BatchKey
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.point_cloud import VisiblePointCloud
@@ -84,3 +84,22 @@ def test_dense_geometry_loss_without_dense_points_names_what_is_missing():
         _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "dense"], metadata)
     model = _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "sparse"], metadata)
     assert "geometry_loss" in _losses(model)
+
+
+def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
+    model = _model_from_flags("neus-w-fast", [], _metadata()).eval()
+    with torch.no_grad():  # photo 0 at +1, photo 1 at -1: the average embedding is 0
+        weight = model.field.appearance_embedding.weight
+        weight.copy_(torch.tensor([[1.0], [-1.0]]).expand_as(weight))
+
+    def render(**metadata):
+        rays = RayBundle(torch.tensor([[0.0, 0.0, -2.0]]).repeat(4, 1), torch.tensor([[0.0, 0.0, 1.0]]).repeat(4, 1),
+                         torch.zeros(4, 1, dtype=torch.long), metadata=metadata)
+        with torch.no_grad():
+            return model(rays)["rgb"]
+
+    average = render()
+    first = render(**{APPEARANCE_INDEX: torch.zeros(4, dtype=torch.long)})
+    second = render(**{APPEARANCE_INDEX: torch.ones(4, dtype=torch.long)})
+    assert not torch.allclose(first, second)
+    assert not torch.allclose(average, first) and not torch.allclose(average, second)
