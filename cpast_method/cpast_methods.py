@@ -16,6 +16,7 @@ def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
     model.geometry_loss_mult = 0.1  # the paper's lambda
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # chroma only from color photos
+    model.occupancy_grid_seed = "dense"  # the points the geometry loss already relies on
     return config
 
 

@@ -38,7 +38,7 @@ def neus_w_trainer_config(method_name: str = "neus-w") -> TrainerConfig:
             datamanager=VanillaDataManagerConfig(
                 dataparser=ColmapDataParserConfig(), train_num_rays_per_batch=2048, eval_num_rays_per_batch=1024
             ),
-            model=NeuSWModelConfig(sdf_field=SDFFieldConfig()),
+            model=NeuSWModelConfig(sdf_field=SDFFieldConfig(), occupancy_grid=True),
         ),
         optimizers=neus_optimizers(lr=5e-4, max_steps=max_steps, warm_up_end=5000),
     )
@@ -78,6 +78,13 @@ def neus_w_fast_trainer_config(method_name: str = "neus-w-fast") -> TrainerConfi
                 num_importance=32,
                 num_upsample_steps=2,
                 num_background_samples=16,
+                # Off: on the demo (cpast-fast, 600 steps) it scored F1 23.3 vs 24.6 at 1% without it.
+                # These sizes for --pipeline.model.occupancy-grid: a cell the spacing of 32 samples,
+                # refreshes (each about one step's cost) from the end of the lr warm-up, every 50 steps.
+                occupancy_grid=False,
+                occupancy_grid_resolution=64,
+                occupancy_grid_warmup=50,
+                occupancy_grid_refresh_every=50,
                 background_hidden_dim=64,
                 background_num_layers=2,
                 cos_anneal_end=max_steps // 4,

@@ -41,5 +41,6 @@ def dense_points_note(output_dir: Path) -> str:
         f"({output_dir / 'dense' / 'fused.ply'} and fused.ply.vis, for the dense geometry loss of cpast and "
         "cpast-fast) can be made on a GPU machine with COLMAP (image_undistorter into dense/, patch_match_stereo, "
         "stereo_fusion) or with Metashape (its dense cloud as fused.ply, with the photos that see each point in "
-        f"fused.ply.vis). Without them, train with the sparse geometry loss: {SPARSE_GEOMETRY_FLAG}."
+        f"fused.ply.vis). Without them, training uses the sparse geometry loss (on the SfM points; "
+        f"{SPARSE_GEOMETRY_FLAG} says so explicitly)."
     )

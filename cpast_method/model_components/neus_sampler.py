@@ -16,7 +16,12 @@ def sample_pdf(bins: Tensor, weights: Tensor, num_samples: int) -> Tensor:
     pdf = weights / weights.sum(dim=-1, keepdim=True)
     cdf = torch.cat([torch.zeros_like(pdf[:, :1]), torch.cumsum(pdf, dim=-1)], dim=-1)  # [r, b + 1]
     u = torch.linspace(0.5 / num_samples, 1.0 - 0.5 / num_samples, num_samples, device=bins.device)
-    u = u.expand(cdf.shape[0], num_samples).contiguous()
+    return invert_cdf(bins, cdf, u.expand(cdf.shape[0], num_samples).contiguous())
+
+
+def invert_cdf(bins: Tensor, cdf: Tensor, u: Tensor) -> Tensor:
+    """Distances where the piecewise-linear CDF reaches u: bins [r, b + 1], cdf [r, b + 1] rising
+    from 0 to 1, u [r, k] in [0, 1) -> [r, k]. No sample falls in a bin of zero mass."""
     above = torch.searchsorted(cdf, u, right=True).clamp(1, cdf.shape[-1] - 1)
     below = above - 1
     cdf_below, cdf_above = cdf.gather(1, below), cdf.gather(1, above)
@@ -38,11 +43,20 @@ class NeuSSampler:
     @torch.no_grad()
     def sample_distances(self, origins: Tensor, directions: Tensor, nears: Tensor, fars: Tensor, sdf_fn: Callable[[Tensor], Tensor], perturb: bool) -> Tensor:
         """Sorted sample distances [num_rays, num_samples + num_importance]."""
-        steps = torch.linspace(0.0, 1.0, self.num_samples, device=origins.device)
-        z_vals = nears + (fars - nears) * steps  # [num_rays, num_samples]
+        return self.upsample(origins, directions, self.uniform_distances(nears, fars, perturb), sdf_fn)
+
+    def uniform_distances(self, nears: Tensor, fars: Tensor, perturb: bool) -> Tensor:  # -> [num_rays, num_samples]
+        """Evenly spaced distances from near to far, jittered by up to half a spacing when perturbed."""
+        steps = torch.linspace(0.0, 1.0, self.num_samples, device=nears.device)
+        z_vals = nears + (fars - nears) * steps
         if perturb:
             spacing = (fars - nears) / self.num_samples
             z_vals = z_vals + (torch.rand_like(z_vals) - 0.5) * spacing
+        return z_vals
+
+    @torch.no_grad()
+    def upsample(self, origins: Tensor, directions: Tensor, z_vals: Tensor, sdf_fn: Callable[[Tensor], Tensor]) -> Tensor:
+        """Adds the importance samples to sorted distances z_vals [num_rays, k] -> [num_rays, k + num_importance]."""
         if self.num_importance == 0 or self.num_upsample_steps == 0:
             return z_vals
         sdf = self._sdf_along(origins, directions, z_vals, sdf_fn)

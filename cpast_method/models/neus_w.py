@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Dict, List, Optional, Tuple
 
 import torch
@@ -14,6 +15,7 @@ from cpast_method.losses.eikonal_loss import eikonal_loss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_method.model_components.neus_rendering import neus_alphas, weights_from_alphas
 from cpast_method.model_components.neus_sampler import NeuSSampler
+from cpast_method.model_components.occupancy_grid import OccupancyGrid
 from cpast_method.model_components.proposal_sampler import ProposalSampler, interlevel_loss
 from cpast_method.models.neus_w_config import NeuSWModelConfig
 from cpast_studio.cameras.rays import APPEARANCE_INDEX, RayBundle
@@ -22,7 +24,6 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
 from cpast_studio.fields.base_field import FieldHeadNames
 from cpast_studio.models.base_model import Model
-from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.image_metrics import psnr
 
 
@@ -52,22 +53,39 @@ class NeuSWModel(Model):
                 config.sdf_field.appearance_embedding_dim, config.background_num_layers, config.background_hidden_dim
             )
         self.cos_anneal_ratio = 1.0 if config.cos_anneal_end == 0 else 0.0
+        self._warn_if_no_dense_points()
         self.geometry_loss = self._build_geometry_loss()
+        self.occupancy_grid = self._build_occupancy_grid()
+
+    def _point_cloud(self, kind: str):
+        """The dense fused points (kind "dense") or the SfM points; the SfM points stand in where
+        the workspace has no dense ones (archives without a GPU for stereo: see _warn_if_no_dense_points)."""
+        dense = self.metadata.get(MetadataKey.DENSE_POINTS) if kind == "dense" else None
+        return dense if dense is not None else self.metadata.get(MetadataKey.SPARSE_POINTS)
+
+    def _warn_if_no_dense_points(self) -> None:
+        uses_dense = self.config.geometry_loss == "dense" or (self.config.occupancy_grid and self.config.occupancy_grid_seed == "dense")
+        if uses_dense and self.metadata.get(MetadataKey.DENSE_POINTS) is None:
+            where = self.metadata.get(MetadataKey.DENSE_POINTS_PATH, "dense/fused.ply")
+            print(f"warning: {where}: not found; the geometry loss uses the sparse SfM points instead "
+                  "(dense points: fused.ply and fused.ply.vis from COLMAP's stereo fusion)", file=sys.stderr)
 
     def _build_geometry_loss(self) -> Optional[PointCloudSDFLoss]:
         if self.config.geometry_loss == "none":
             return None
-        key = MetadataKey.DENSE_POINTS if self.config.geometry_loss == "dense" else MetadataKey.SPARSE_POINTS
-        points = self.metadata.get(key)
-        if points is None:
-            where = self.metadata.get(MetadataKey.DENSE_POINTS_PATH, "dense/fused.ply")
-            raise CpastUserError(
-                f"{where}: not found; --pipeline.model.geometry-loss dense needs the dense points "
-                "(fused.ply and fused.ply.vis from COLMAP's stereo fusion); use --pipeline.model.geometry-loss sparse without them"
-            )
+        points = self._point_cloud(self.config.geometry_loss)
         return PointCloudSDFLoss(
             points, self.config.geometry_loss_mult, self.config.geometry_loss_num_points, self.config.geometry_loss_learnable
         )
+
+    def _build_occupancy_grid(self) -> Optional[OccupancyGrid]:
+        if not self.config.occupancy_grid or self.config.sampler != "neus":
+            return None
+        grid = OccupancyGrid(self.config.occupancy_grid_resolution, self.scene_box.sphere_radius)
+        points = self._point_cloud(self.config.occupancy_grid_seed)
+        if points is not None:
+            grid.seed(points.positions)
+        return grid
 
     def get_param_groups(self) -> Dict[str, List[nn.Parameter]]:
         groups = {"fields": list(self.field.parameters())}
@@ -83,7 +101,15 @@ class NeuSWModel(Model):
         def set_cos_anneal(step: int) -> None:
             self.cos_anneal_ratio = 1.0 if self.config.cos_anneal_end == 0 else min(1.0, step / self.config.cos_anneal_end)
 
-        return [TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_cos_anneal)]
+        callbacks = [TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], set_cos_anneal)]
+        if self.occupancy_grid is not None:
+            callbacks.append(TrainingCallback([TrainingCallbackLocation.BEFORE_TRAIN_ITERATION], self._maybe_refresh_grid))
+        return callbacks
+
+    def _maybe_refresh_grid(self, step: int) -> None:
+        since_warmup = step - self.config.occupancy_grid_warmup
+        if since_warmup >= 0 and since_warmup % self.config.occupancy_grid_refresh_every == 0:
+            self.occupancy_grid.refresh(self.field.sdf, self.config.occupancy_grid_threshold)
 
     def _appearance_indices(self, ray_bundle: RayBundle) -> Optional[Tensor]:
         """Training rays use their photo's embedding; rendering uses the average (as the paper),
@@ -98,9 +124,15 @@ class NeuSWModel(Model):
         if self.proposal_sampler is not None:
             edges, levels = self.proposal_sampler(origins, directions, nears, fars, perturb=self.training)
             return ray_bundle.samples_between(edges[:, :-1, None], edges[:, 1:, None]), levels
-        z_vals = self.sampler.sample_distances(origins, directions, nears, fars, self.field.sdf, perturb=self.training)
-        last_delta = (fars - nears) / self.config.num_samples
-        deltas = torch.cat([z_vals[:, 1:] - z_vals[:, :-1], last_delta], dim=-1)[..., None]  # [r, s, 1]
+        if self.occupancy_grid is None:
+            z_vals = self.sampler.uniform_distances(nears, fars, perturb=self.training)
+            spacing = (fars - nears) / self.config.num_samples  # [r, 1]
+        else:
+            z_vals, spacing = self.occupancy_grid.sample_distances(origins, directions, nears, fars, self.config.num_samples, self.training)
+        z_vals = self.sampler.upsample(origins, directions, z_vals, self.field.sdf)
+        deltas = torch.cat([z_vals[:, 1:] - z_vals[:, :-1], spacing], dim=-1)[..., None]  # [r, s, 1]
+        if self.occupancy_grid is not None:  # an interval over skipped space: cut to the widest that stratified samples leave
+            deltas = torch.minimum(deltas, 2.0 * spacing[..., None])
         return ray_bundle.samples_between(z_vals[..., None], z_vals[..., None] + deltas), []
 
     def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:

@@ -30,6 +30,18 @@ class NeuSWModelConfig(ModelConfig):
     """Samples added by up-sampling near the zero level set (NeuS: 64)."""
     num_upsample_steps: int = 4
     """Rounds of up-sampling, each twice as sharp (NeuS: 4)."""
+    occupancy_grid: bool = False
+    """Skip empty space: uniform samples only in grid cells near the surface (NeuralRecon-W's voxel grid; neus sampler only); off so older runs keep their sampling."""
+    occupancy_grid_resolution: int = 128
+    """Cells per axis over the scene cube (a cell: 1/64 of the sphere's radius, finer than a sample spacing of 64 samples)."""
+    occupancy_grid_seed: Literal["sparse", "dense"] = "sparse"
+    """Points whose cells stay occupied whatever the SDF says: the SfM points (NeuralRecon-W), or the dense fused points."""
+    occupancy_grid_warmup: int = 5000
+    """Steps sampling the whole ray before the first refresh (the end of NeuS's learning-rate warm-up: the SDF has left its initial sphere)."""
+    occupancy_grid_refresh_every: int = 1000
+    """Steps between refreshes from the SDF (1% of training: the grid follows the surface as it moves)."""
+    occupancy_grid_threshold: float = 1.0
+    """A cell stays occupied where |SDF| at its center is below this many cell diagonals (twice the bound of an exact SDF)."""
     background_model: Literal["nerf++", "none"] = "nerf++"
     """What renders outside the scene sphere (sky, far buildings): NeRF++'s inverted sphere, or nothing (black)."""
     num_background_samples: int = 32

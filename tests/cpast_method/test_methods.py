@@ -11,7 +11,6 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.point_cloud import VisiblePointCloud
 from cpast_studio.data.scene_box import SceneBox
 from cpast_studio.plugins.registry import discover_dataparsers, discover_methods
-from cpast_studio.utils.errors import CpastUserError
 
 SDF_METHODS = ["neus", "neus-facto", "neus-w", "neus-w-fast"]
 
@@ -78,12 +77,16 @@ def test_losses_are_off_unless_asked(method):
     assert model.geometry_loss is None and "geometry_loss" not in _losses(model)
 
 
-def test_dense_geometry_loss_without_dense_points_names_what_is_missing():
-    metadata = {MetadataKey.SPARSE_POINTS: _metadata()[MetadataKey.SPARSE_POINTS], MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply"}
-    with pytest.raises(CpastUserError, match=r"theater/dense/fused.ply: not found.*fused.ply.vis"):
-        _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "dense"], metadata)
-    model = _model_from_flags("neus-w-fast", ["--pipeline.model.geometry-loss", "sparse"], metadata)
+def test_dense_geometry_loss_without_dense_points_falls_back_to_the_sparse_points_with_a_warning(capsys):
+    sparse = _metadata()[MetadataKey.SPARSE_POINTS]
+    metadata = {MetadataKey.SPARSE_POINTS: sparse, MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply"}
+    model = _model_from_flags("cpast-fast", [], metadata)
+    assert model.config.geometry_loss == "dense" and model.geometry_loss.points is sparse
+    warning = capsys.readouterr().err.strip()
+    assert warning.startswith("warning: theater/dense/fused.ply: not found; the geometry loss uses the sparse SfM points")
     assert "geometry_loss" in _losses(model)
+    _model_from_flags("cpast-fast", [], _metadata())
+    assert capsys.readouterr().err == ""  # with dense points: no warning
 
 
 def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
