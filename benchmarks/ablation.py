@@ -56,6 +56,7 @@ def ten_view_subset(scene: dict) -> list:
 
 
 def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, steps: int, train_names: list) -> Path:
+    from cpast_method.cpast_methods import with_color_appearance_loss
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import train
 
@@ -63,8 +64,8 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     config.data, config.output_dir, config.timestamp = data, output, "run"
     config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 256
     config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss
-    if color_loss == "luminance":  # the color appearance embedding, as cpast-fast has it
-        config.pipeline.model.sdf_field.color_output = "luminance_chroma"
+    if color_loss == "luminance":  # the color appearance embedding loss, as cpast-fast has it
+        with_color_appearance_loss(config)
     config.pipeline.datamanager.dataparser.train_image_names = train_names
     train(config)
     return config.get_base_dir()

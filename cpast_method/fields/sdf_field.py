@@ -86,15 +86,21 @@ class SDFNetwork(nn.Module):
         last.weight.mul_(scale)
         last.bias[0] = offset
 
+    # float32 even under mixed precision: the zero level set and the eikonal gradient need it
+    # (half precision keeps ~3 significant digits); the color MLP may run in half.
+
     def forward(self, positions: Tensor) -> Tuple[Tensor, Tensor]:  # [n, 3] -> [n, 1], [n, f]
-        return self.mlp(positions, self.encoding(positions))
+        with torch.autocast(positions.device.type, enabled=False):
+            positions = positions.float()
+            return self.mlp(positions, self.encoding(positions))
 
     def forward_with_gradient(self, positions: Tensor, create_graph: bool) -> Tuple[Tensor, Tensor, Tensor]:
         """SDF [n, 1], features [n, f] and dSDF/dx [n, 3] (create_graph: differentiable, for
         the eikonal term), by the config's gradient_mode."""
-        if self.config.gradient_mode == "finite_difference":
-            return self._finite_difference_gradient(positions)
-        return self._analytic_gradient(positions, create_graph)
+        with torch.autocast(positions.device.type, enabled=False):
+            if self.config.gradient_mode == "finite_difference":
+                return self._finite_difference_gradient(positions.float())
+            return self._analytic_gradient(positions.float(), create_graph)
 
     def _finite_difference_gradient(self, positions: Tensor) -> Tuple[Tensor, Tensor, Tensor]:
         """Central differences over 6 more SDF queries, in one batch; differentiable to first order."""
@@ -138,21 +144,34 @@ class ColorNetwork(nn.Module):
         super().__init__()
         self.direction_encoding = FrequencyEncoding(3, config.direction_frequencies, include_input=True)
         in_dim = 3 + self.direction_encoding.out_dim + 3 + config.geometric_feature_dim + config.appearance_embedding_dim
-        dims = [in_dim] + [config.hidden_dim_color] * (config.num_layers_color - 1) + [3]
-        layers: List[nn.Module] = []
-        for index in range(len(dims) - 1):
-            layers.append(nn.Linear(dims[index], dims[index + 1]))
-            if index < len(dims) - 2:
-                layers.append(nn.ReLU())
-        self.mlp = nn.Sequential(*layers)
+        chroma_apart = config.color_output == "luminance_chroma" and not config.chroma_sees_appearance
+        self.mlp = color_mlp(in_dim, config, out_dim=1 if chroma_apart else 3)
+        # chroma (a, b) from the surface alone, the same for every photo and view (an albedo's
+        # hue): learned from the few color photos, it cannot drift with their view directions
+        surface_dim = 3 + 3 + config.geometric_feature_dim  # position, normal, feature
+        self.chroma_mlp = color_mlp(surface_dim, config, out_dim=2) if chroma_apart else None
         self.head = LuminanceChromaHead() if config.color_output == "luminance_chroma" else RGBHead()
-        if config.color_output == "luminance_chroma":
-            nn.init.zeros_(self.mlp[-1].weight[1:])  # chroma starts at exactly zero: gray
-            nn.init.zeros_(self.mlp[-1].bias[1:])
+        if config.color_output == "luminance_chroma":  # chroma starts at exactly zero: gray
+            chroma_layer, rows = (self.chroma_mlp[-1], slice(None)) if chroma_apart else (self.mlp[-1], slice(1, None))
+            nn.init.zeros_(chroma_layer.weight[rows])
+            nn.init.zeros_(chroma_layer.bias[rows])
 
     def forward(self, positions, directions, normals, features, appearance) -> Tensor:  # [n, ...] -> [n, 3]
         inputs = torch.cat([positions, self.direction_encoding(directions), normals, features, appearance], dim=-1)
-        return self.head(self.mlp(inputs))
+        raw = self.mlp(inputs)  # [n, 3], or [n, 1]: luminance only
+        if self.chroma_mlp is not None:
+            raw = torch.cat([raw, self.chroma_mlp(torch.cat([positions, normals, features], dim=-1))], dim=-1)
+        return self.head(raw)
+
+
+def color_mlp(in_dim: int, config: SDFFieldConfig, out_dim: int) -> nn.Sequential:
+    dims = [in_dim] + [config.hidden_dim_color] * (config.num_layers_color - 1) + [out_dim]
+    layers: List[nn.Module] = []
+    for index in range(len(dims) - 1):
+        layers.append(nn.Linear(dims[index], dims[index + 1]))
+        if index < len(dims) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
 
 
 class SDFField(Field):

@@ -26,6 +26,8 @@ class SDFFieldConfig:
     """Width of the color MLP (the paper: 256)."""
     color_output: Literal["rgb", "luminance_chroma"] = "rgb"
     """Color MLP output: 'rgb' sigmoids (NeuS-W); 'luminance_chroma' so that gray photos train luminance only and chroma comes from color photos (cpast)."""
+    chroma_sees_appearance: bool = True
+    """With luminance_chroma: whether chroma depends on the photo's appearance embedding (and the view); False gives chroma its own MLP of the surface point alone, so the average embedding of mostly gray photos cannot dilute it."""
     appearance_embedding_dim: int = 32
     """Per-image appearance embedding size (SDFStudio's neus-w: 32)."""
     position_frequencies: int = 6

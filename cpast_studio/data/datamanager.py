@@ -26,7 +26,7 @@ class VanillaDataManager:
         self.train_images = load_split_images(self.train_dataparser_outputs, "Loading train images")
         self.train_pixels = PixelTable.from_images(self.train_images, self.train_dataparser_outputs.image_filenames)
         self.train_is_gray = self._gray_flags(self.train_dataparser_outputs)
-        self.train_sampler = PixelSampler(self.train_pixels, config.train_num_rays_per_batch)
+        self.train_sampler = PixelSampler(self.train_pixels, config.train_num_rays_per_batch, self.train_is_gray, config.color_ray_share)
         self.generator = torch.Generator().manual_seed(seed)
         self.eval_dataparser_outputs = self.dataparser.get_dataparser_outputs("val") if load_eval else None
         self.eval_cameras = self.eval_images = self.eval_pixels = None

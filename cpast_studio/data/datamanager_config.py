@@ -17,5 +17,7 @@ class VanillaDataManagerConfig(InstantiateConfig):
     """Reads the dataset; methods set their default (cpast: COLMAP)."""
     train_num_rays_per_batch: int = 1024
     """Rays per training step."""
+    color_ray_share: float = 0.0
+    """Share of each training batch drawn from the color photos, when the dataparser flags the others gray (0: uniform over all pixels)."""
     eval_num_rays_per_batch: int = 1024
     """Rays per evaluation batch."""

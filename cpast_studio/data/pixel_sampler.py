@@ -1,4 +1,5 @@
-"""Draws training rays uniformly from the usable (unmasked) pixels of all photos."""
+"""Draws training rays from the usable (unmasked) pixels of all photos: uniformly, or with a
+minimum share from the color photos (archives hold few; without it their rays are rare)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,18 @@ from cpast_studio.data.image_dataset import PixelTable
 
 
 class PixelSampler:
-    def __init__(self, pixels: PixelTable, num_rays_per_batch: int):
+    def __init__(self, pixels: PixelTable, num_rays_per_batch: int, is_gray: Tensor, color_ray_share: float = 0.0):
+        """`is_gray` bool [num_images]; `color_ray_share` of each batch comes from the color photos'
+        pixels (when there are any), the rest from all pixels."""
         self.pixels = pixels
         self.num_rays_per_batch = num_rays_per_batch
+        self.color_pixel_indices = torch.nonzero(~is_gray[pixels.image_index])[:, 0]  # [num_color_pixels]
+        has_color = self.color_pixel_indices.numel() > 0
+        self.num_color_rays = round(color_ray_share * num_rays_per_batch) if has_color else 0
 
     def sample_indices(self, generator: torch.Generator) -> Tensor:  # [num_rays] into the table
-        return torch.randint(0, len(self.pixels), (self.num_rays_per_batch,), generator=generator)
+        if self.num_color_rays == 0:
+            return torch.randint(0, len(self.pixels), (self.num_rays_per_batch,), generator=generator)
+        anywhere = torch.randint(0, len(self.pixels), (self.num_rays_per_batch - self.num_color_rays,), generator=generator)
+        picks = torch.randint(0, self.color_pixel_indices.numel(), (self.num_color_rays,), generator=generator)
+        return torch.cat([anywhere, self.color_pixel_indices[picks]])

@@ -31,6 +31,11 @@ def test_cpast_has_the_papers_settings():
     assert (model.geometry_loss, model.geometry_loss_mult, model.color_loss) == ("dense", 0.1, "luminance")
     fast = discover_methods()["cpast-fast"].config.pipeline.model
     assert (fast.geometry_loss, fast.color_loss, fast.sdf_field.encoding) == ("dense", "luminance", "hash")
+    for name in ("cpast", "cpast-fast"):  # chroma of the surface alone, color photos' rays a quarter of each batch
+        method = discover_methods()[name].config.pipeline
+        assert (method.model.sdf_field.color_output, method.model.sdf_field.chroma_sees_appearance) == ("luminance_chroma", False)
+        assert method.datamanager.color_ray_share == 0.25
+    assert discover_methods()["neus-w-fast"].config.pipeline.datamanager.color_ray_share == 0.0
 
 
 def _model_from_flags(method, flags, metadata):

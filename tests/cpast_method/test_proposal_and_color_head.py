@@ -3,6 +3,8 @@
 import torch
 
 from cpast_method.fields.color_heads import LuminanceChromaHead
+from cpast_method.fields.sdf_field import ColorNetwork
+from cpast_method.fields.sdf_field_config import SDFFieldConfig
 from cpast_method.losses.color_loss import color_appearance_loss, luminance
 from cpast_method.model_components.proposal_sampler import ProposalSampler, interlevel_loss
 
@@ -45,3 +47,20 @@ def test_gray_photos_do_not_move_the_chroma_of_the_head():
     gray_target = torch.full((1, 3), 0.8)
     color_appearance_loss(LuminanceChromaHead()(raw), gray_target, torch.tensor([True])).backward()
     assert raw.grad[0, 0] != 0 and torch.allclose(raw.grad[0, 1:], torch.zeros(2), atol=1e-7)
+
+
+def test_chroma_apart_from_the_appearance_is_the_same_for_every_photo_and_view():
+    torch.manual_seed(0)
+    config = SDFFieldConfig(color_output="luminance_chroma", chroma_sees_appearance=False, geometric_feature_dim=4,
+                            num_layers_color=2, hidden_dim_color=16, appearance_embedding_dim=3)
+    network = ColorNetwork(config)
+    torch.nn.init.normal_(network.chroma_mlp[-1].weight)  # as after training on color photos
+    positions, normals, features = torch.randn(5, 3), torch.randn(5, 3), torch.randn(5, 4)
+    views = torch.nn.functional.normalize(torch.randn(2, 5, 3), dim=-1)
+    one = network(positions, views[0], normals, features, torch.randn(5, 3))
+    other = network(positions, views[1], normals, features, torch.randn(5, 3))  # another photo, from elsewhere
+    assert not torch.allclose(luminance(one), luminance(other))  # the appearance still sets the luminance
+    chroma = lambda rgb: rgb - luminance(rgb)[:, None]  # noqa: E731
+    assert chroma(one).abs().max() > 0.01
+    unclamped = (one > 0) & (one < 1) & (other > 0) & (other < 1)
+    assert torch.allclose(chroma(one)[unclamped.all(dim=-1)], chroma(other)[unclamped.all(dim=-1)], atol=1e-6)

@@ -67,3 +67,17 @@ def test_finite_difference_gradient_approximates_the_analytic_one_and_trains():
     assert field.sdf_network.encoding.table in list(field.sdf_network.parameters())
     assert all(torch.isfinite(g).all() for g in parameter_gradients)
     assert parameter_gradients[0].abs().sum() > 0  # the eikonal term reaches the table, to first order
+
+
+@pytest.mark.parametrize("encoding", [HASH, dict(encoding="frequency")])
+def test_sdf_and_its_gradient_stay_float32_under_mixed_precision(encoding):
+    field = small_field(**encoding)
+    positions = torch.rand(200, 3) * 1.6 - 0.8
+    exact = field.sdf_features_gradients(positions, create_graph=False)
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # what --mixed-precision does on a GPU, here on the CPU
+        mixed = field.sdf_features_gradients(positions, create_graph=True)
+        hidden = field.color_network.mlp[0](torch.zeros(1, field.color_network.mlp[0].in_features))
+    assert hidden.dtype == torch.bfloat16  # autocast is on: the color MLP runs in half precision
+    for full, under_autocast in zip(exact, mixed):
+        assert under_autocast.dtype == torch.float32
+        assert torch.allclose(full, under_autocast, atol=1e-6)

@@ -19,7 +19,7 @@ def test_masked_pixels_are_never_sampled(tmp_path):
     images = [_image(6, 5, slice(0, 3), 10), _image(4, 7, slice(1, 2), 20)]
     table = PixelTable.from_images(images, [tmp_path / "a.png", tmp_path / "b.png"])
     assert len(table) == 3 * 5 + 3 * 7
-    sampler = PixelSampler(table, num_rays_per_batch=4096)
+    sampler = PixelSampler(table, num_rays_per_batch=4096, is_gray=torch.tensor([False, False]))
     indices = sampler.sample_indices(torch.Generator().manual_seed(0))
     assert not torch.any(table.rgb[indices] == 255)
     first = table.image_index[indices] == 0
@@ -33,3 +33,17 @@ def test_pixel_centers_follow_colmap_convention(tmp_path):
     table = PixelTable.from_images([_image(2, 3, slice(0, 0), 0)], [tmp_path / "a.png"])
     assert table.xy[0].tolist() == [0.5, 0.5]
     assert table.xy[-1].tolist() == [2.5, 1.5]
+
+
+def test_color_ray_share_draws_that_much_of_each_batch_from_the_color_photos(tmp_path):
+    images = [_image(10, 10, slice(0, 0), 10), _image(10, 10, slice(0, 0), 20), _image(10, 10, slice(0, 0), 30), _image(2, 2, slice(0, 0), 40)]
+    table = PixelTable.from_images(images, [tmp_path / f"{name}.png" for name in "abcd"])
+    is_gray = torch.tensor([True, True, True, False])  # one small color photo: 4 of 304 pixels
+    generator = torch.Generator().manual_seed(0)
+    uniform = PixelSampler(table, 1000, is_gray).sample_indices(generator)
+    assert (table.image_index[uniform] == 3).float().mean() < 0.05
+    shared = PixelSampler(table, 1000, is_gray, color_ray_share=0.25).sample_indices(generator)
+    assert shared.shape == (1000,) and 0.25 <= (table.image_index[shared] == 3).float().mean() < 0.3
+    assert (table.image_index[shared] != 3).sum() > 600  # the rest still covers the gray photos
+    all_gray = PixelSampler(table, 1000, torch.ones(4, dtype=torch.bool), color_ray_share=0.25)
+    assert all_gray.num_color_rays == 0  # no color photo: uniform
