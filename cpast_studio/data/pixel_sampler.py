@@ -7,17 +7,22 @@ import torch
 from torch import Tensor
 
 from cpast_studio.data.image_dataset import PixelTable
+from cpast_studio.utils.errors import CpastUserError
 
 
 class PixelSampler:
     def __init__(self, pixels: PixelTable, num_rays_per_batch: int, is_gray: Tensor, color_ray_share: float = 0.0):
         """`is_gray` bool [num_images]; `color_ray_share` of each batch comes from the color photos'
         pixels (when there are any), the rest from all pixels."""
+        if not 0.0 <= color_ray_share <= 1.0:
+            raise CpastUserError(f"--pipeline.datamanager.color-ray-share {color_ray_share}: must lie between 0 and 1")
         self.pixels = pixels
         self.num_rays_per_batch = num_rays_per_batch
-        self.color_pixel_indices = torch.nonzero(~is_gray[pixels.image_index])[:, 0]  # [num_color_pixels]
-        has_color = self.color_pixel_indices.numel() > 0
-        self.num_color_rays = round(color_ray_share * num_rays_per_batch) if has_color else 0
+        self.num_color_rays, self.color_pixel_indices = 0, None
+        if color_ray_share > 0.0:
+            color_pixels = torch.nonzero(~is_gray[pixels.image_index])[:, 0]  # [num_color_pixels]
+            if color_pixels.numel() > 0:
+                self.num_color_rays, self.color_pixel_indices = round(color_ray_share * num_rays_per_batch), color_pixels
 
     def sample_indices(self, generator: torch.Generator) -> Tensor:  # [num_rays] into the table
         if self.num_color_rays == 0:

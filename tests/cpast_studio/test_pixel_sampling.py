@@ -1,10 +1,12 @@
 """The datamanager's pixel table and sampler: masked pixels are never drawn."""
 
 import numpy as np
+import pytest
 import torch
 
 from cpast_studio.data.image_dataset import LoadedImage, PixelTable
 from cpast_studio.data.pixel_sampler import PixelSampler
+from cpast_studio.utils.errors import CpastUserError
 
 
 def _image(height, width, masked_rows, value):
@@ -47,3 +49,5 @@ def test_color_ray_share_draws_that_much_of_each_batch_from_the_color_photos(tmp
     assert (table.image_index[shared] != 3).sum() > 600  # the rest still covers the gray photos
     all_gray = PixelSampler(table, 1000, torch.ones(4, dtype=torch.bool), color_ray_share=0.25)
     assert all_gray.num_color_rays == 0  # no color photo: uniform
+    with pytest.raises(CpastUserError, match="color-ray-share 1.5: must lie between 0 and 1"):
+        PixelSampler(table, 1000, is_gray, color_ray_share=1.5)
