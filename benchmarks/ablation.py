@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -146,7 +147,10 @@ def main() -> None:
 def write_results(rows: list, steps: int) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "ablation.json").write_text(json.dumps({"steps": steps, "rows": rows}, indent=1))
-    note = f"neus-w-fast, {steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n"
+    command = " ".join(["python benchmarks/ablation.py"] + sys.argv[1:])
+    note = (f"Run: `{command}`, load average {os.getloadavg()[0]:.1f} at the end. Color columns: mean L1 chromaticity error on "
+            "the colored part of the ground truth, the same for a gray copy of the prediction, and their ratio.\n\n"
+            f"neus-w-fast, {steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n")
     (RESULTS / "ablation.md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
 
 

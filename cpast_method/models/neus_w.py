@@ -67,7 +67,7 @@ class NeuSWModel(Model):
         uses_dense = self.config.geometry_loss == "dense" or (self.config.occupancy_grid and self.config.occupancy_grid_seed == "dense")
         if uses_dense and self.metadata.get(MetadataKey.DENSE_POINTS) is None:
             where = self.metadata.get(MetadataKey.DENSE_POINTS_PATH, "dense/fused.ply")
-            print(f"warning: {where}: not found; the geometry loss uses the sparse SfM points instead "
+            print(f"warning: {where}: not found; the sparse SfM points stand in for the dense ones "
                   "(dense points: fused.ply and fused.ply.vis from COLMAP's stereo fusion)", file=sys.stderr)
 
     def _build_geometry_loss(self) -> Optional[PointCloudSDFLoss]:

@@ -88,7 +88,7 @@ def test_dense_geometry_loss_without_dense_points_falls_back_to_the_sparse_point
     model = _model_from_flags("cpast-fast", [], metadata)
     assert model.config.geometry_loss == "dense" and model.geometry_loss.points is sparse
     warning = capsys.readouterr().err.strip()
-    assert warning.startswith("warning: theater/dense/fused.ply: not found; the geometry loss uses the sparse SfM points")
+    assert warning.startswith("warning: theater/dense/fused.ply: not found; the sparse SfM points stand in for the dense ones")
     assert "geometry_loss" in _losses(model)
     _model_from_flags("cpast-fast", [], _metadata())
     assert capsys.readouterr().err == ""  # with dense points: no warning
