@@ -5,7 +5,7 @@
     python benchmarks/ablation.py --scenes theater --steps 300
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
-(`cpast-fast` is the last row), extracts its mesh, and scores it against the scene's ground truth
+(`cpast-fast` is the last row; the geometry losses with its lambda), extracts its mesh, and scores it against the scene's ground truth
 with ns-eval-mesh's procedure. The ground truth is cropped to the scene sphere that the
 dataparser derives (the region every method reconstructs; the generated plaza reaches far beyond
 it). Thresholds are fractions of the building's width (scene.json). Writes, under
@@ -65,6 +65,7 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     config.data, config.output_dir, config.timestamp = data, output, "run"
     config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 256
     config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss
+    config.pipeline.model.geometry_loss_mult = discover_methods()["cpast-fast"].config.pipeline.model.geometry_loss_mult  # its lambda
     if color_loss == "luminance":  # the color appearance embedding loss, as cpast-fast has it
         with_color_appearance_loss(config)
     config.pipeline.datamanager.dataparser.train_image_names = train_names

@@ -1,6 +1,6 @@
 """Speed of training and meshing, side by side in one run:
 
-    python benchmarks/speed.py                  # the real numbers (needs a quiet machine, ~20 minutes)
+    python benchmarks/speed.py                  # the real numbers (needs a quiet machine, ~12 minutes)
     python benchmarks/speed.py --quick          # smoke version (tiny sizes, a minute or two)
 
 1. Training step: `neus-w`, `cpast` and `cpast-fast` at the same rays per batch, iterations
@@ -11,7 +11,8 @@
    cropped to the scene sphere); training seconds until F1 reaches --target-f1 (the mesh
    evaluations are not counted), plus the seconds of that mesh.
 3. Mesh extraction of that trained model at each --mesh-resolutions, each in a fresh process:
-   seconds and peak resident memory (ru_maxrss), also before meshing (model and data).
+   seconds and peak resident memory (VmHWM), also before meshing (model and data);
+   --meshes-only measures this part again for the run of the earlier results.
 
 Writes benchmarks/results/speed.md and speed.json (speed_quick.* with --quick).
 """
@@ -122,18 +123,29 @@ def time_to_f1(output: Path, target: float, every: int, steps: int, resolution: 
             "reached": reached, "seconds_to_target": None if reached is None else reached["training_seconds"] + reached["mesh_seconds"]}
 
 
+def peak_resident_mb() -> float:
+    """This process's peak resident memory. VmHWM, not ru_maxrss: a child forked from this big
+    benchmark process would report the parent's peak in ru_maxrss even after exec."""
+    status = Path("/proc/self/status")
+    if status.is_file():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024  # kB -> MiB
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def mesh_worker(run_dir: Path, resolution: int) -> None:
     """In a fresh process: mesh the run at `resolution`, print time and peak memory as JSON."""
     from cpast_studio.exporter.export_mesh import export_surface_mesh
     from cpast_studio.utils.eval_utils import eval_setup
 
     _, pipeline, _ = eval_setup(run_dir / "config.yml")
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux -> MiB
+    before = peak_resident_mb()
     path = run_dir / f"mesh_{resolution}.ply"
     started = time.perf_counter()
     export_surface_mesh(pipeline, path, resolution)
     seconds = time.perf_counter() - started
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak = peak_resident_mb()
     mesh = trimesh.load(path, process=False)
     print(json.dumps({"resolution": resolution, "seconds": seconds, "peak_rss_mb": peak, "rss_before_mb": before,
                       "vertices": len(mesh.vertices), "faces": len(mesh.faces)}))
@@ -179,11 +191,12 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test of the script, not a measurement")
     parser.add_argument("--rays", type=int, help="rays per batch of every method in the step comparison (default 512; quick: 32)")
     parser.add_argument("--rounds", type=int, default=3, help="measured rounds of the step comparison (after one warm-up round)")
-    parser.add_argument("--target-f1", type=float, default=33.0, help="F1 at 1%% of the width to reach (default: what cpast-fast's defaults reach, README)")
+    parser.add_argument("--target-f1", type=float, default=31.9, help="F1 at 1%% of the width to reach (default: what cpast-fast's losses reached on the demo in 300 steps before the faster hash grid)")
     parser.add_argument("--f1-every", type=int, help="steps between mesh evaluations (default 100; quick: 5)")
     parser.add_argument("--mesh-resolutions", type=int, nargs="+", help="default 256 512 1024; quick: 32 64")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
     parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_speed"))
+    parser.add_argument("--meshes-only", action="store_true", help="measure only the mesh extraction again, of the run in the earlier results")
     parser.add_argument("--mesh-worker", nargs=2, metavar=("RUN_DIR", "RESOLUTION"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.threads:
@@ -191,12 +204,16 @@ def main() -> None:
     if args.mesh_worker:
         return mesh_worker(Path(args.mesh_worker[0]), int(args.mesh_worker[1]))
     quick = args.quick
-    results = {"machine": machine(), "quick": quick}
-    results["training"] = measure_training(args.work_dir, args.rays or (32 if quick else 512), 1 if quick else args.rounds, quick)
-    results["time_to_f1"] = time_to_f1(args.work_dir, args.target_f1, args.f1_every or (5 if quick else 100), 10 if quick else 0, 32 if quick else 0, quick)
-    results["meshes"] = measure_meshes(Path(results["time_to_f1"]["run_dir"]), args.mesh_resolutions or ([32, 64] if quick else [256, 512, 1024]))
-    results["load_average_end"] = list(os.getloadavg())
     name = "speed_quick" if quick else "speed"
+    resolutions = args.mesh_resolutions or ([32, 64] if quick else [256, 512, 1024])
+    if args.meshes_only:  # the earlier results, with the mesh extraction measured again
+        results = json.loads((RESULTS / f"{name}.json").read_text())
+    else:
+        results = {"machine": machine(), "quick": quick}
+        results["training"] = measure_training(args.work_dir, args.rays or (32 if quick else 512), 1 if quick else args.rounds, quick)
+        results["time_to_f1"] = time_to_f1(args.work_dir, args.target_f1, args.f1_every or (5 if quick else 100), 10 if quick else 0, 32 if quick else 0, quick)
+    results["meshes"] = measure_meshes(Path(results["time_to_f1"]["run_dir"]), resolutions)
+    results["load_average_end"] = list(os.getloadavg())
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"{name}.json").write_text(json.dumps(results, indent=1))
     (RESULTS / f"{name}.md").write_text("# Speed\n\n" + tables(results) + "\n")

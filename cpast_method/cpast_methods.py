@@ -34,7 +34,15 @@ cpast = MethodSpecification(
     config=with_cpast_losses(neus_w_trainer_config("cpast")),
     description="cpast, the paper's settings: NeuS-W + dense geometry loss + color appearance loss (GPU).",
 )
+def cpast_fast_trainer_config() -> TrainerConfig:
+    config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast"))
+    # A stronger pull than the paper's 0.1 for 600 steps of a hash grid: on the demo, F1 at 1% of
+    # the width 22.4 -> 30.9 (0.5) and 31.1 (1.0), ns-eval-mesh defaults, one run each.
+    config.pipeline.model.geometry_loss_mult = 0.5
+    return config
+
+
 cpast_fast = MethodSpecification(
-    config=with_cpast_losses(neus_w_fast_trainer_config("cpast-fast")),
+    config=cpast_fast_trainer_config(),
     description="cpast on a hash grid with small MLPs: a colored mesh in minutes on a CPU.",
 )

@@ -30,7 +30,7 @@ def test_cpast_has_the_papers_settings():
     assert config.pipeline.datamanager.train_num_rays_per_batch == 2048
     assert (model.geometry_loss, model.geometry_loss_mult, model.color_loss) == ("dense", 0.1, "luminance")
     fast = discover_methods()["cpast-fast"].config.pipeline.model
-    assert (fast.geometry_loss, fast.color_loss, fast.sdf_field.encoding) == ("dense", "luminance", "hash")
+    assert (fast.geometry_loss, fast.geometry_loss_mult, fast.color_loss, fast.sdf_field.encoding) == ("dense", 0.5, "luminance", "hash")
     for name in ("cpast", "cpast-fast"):  # chroma of the surface alone, color photos' rays a quarter of each batch
         method = discover_methods()[name].config.pipeline
         assert (method.model.sdf_field.color_output, method.model.sdf_field.chroma_sees_appearance) == ("luminance_chroma", False)
