@@ -30,10 +30,6 @@ def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
     return with_color_appearance_loss(config)
 
 
-cpast = MethodSpecification(
-    config=with_cpast_losses(neus_w_trainer_config("cpast")),
-    description="cpast, the paper's settings: NeuS-W + dense geometry loss + color appearance loss (GPU).",
-)
 def cpast_fast_trainer_config() -> TrainerConfig:
     config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast"))
     # A stronger pull than the paper's 0.1 for 600 steps of a hash grid: on the demo, F1 at 1% of
@@ -42,6 +38,10 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     return config
 
 
+cpast = MethodSpecification(
+    config=with_cpast_losses(neus_w_trainer_config("cpast")),
+    description="cpast, the paper's settings: NeuS-W + dense geometry loss + color appearance loss (GPU).",
+)
 cpast_fast = MethodSpecification(
     config=cpast_fast_trainer_config(),
     description="cpast on a hash grid with small MLPs: a colored mesh in minutes on a CPU.",
