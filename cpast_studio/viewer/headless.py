@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import queue
+import signal
 import subprocess
 import threading
 import time
@@ -24,6 +25,9 @@ def start_serving(command: Sequence, cwd: Path, timeout: float = 90.0) -> Tuple[
     process = subprocess.Popen(
         [*map(str, command)], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
+        # Ctrl-C must reach it even when this runs in the background, where the shell ignores SIGINT
+        # for every process it starts (and children inherit that).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
