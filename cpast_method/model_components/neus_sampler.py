@@ -40,11 +40,6 @@ class NeuSSampler:
         self.num_upsample_steps = num_upsample_steps
         self.base_sharpness = base_sharpness
 
-    @torch.no_grad()
-    def sample_distances(self, origins: Tensor, directions: Tensor, nears: Tensor, fars: Tensor, sdf_fn: Callable[[Tensor], Tensor], perturb: bool) -> Tensor:
-        """Sorted sample distances [num_rays, num_samples + num_importance]."""
-        return self.upsample(origins, directions, self.uniform_distances(nears, fars, perturb), sdf_fn)
-
     def uniform_distances(self, nears: Tensor, fars: Tensor, perturb: bool) -> Tensor:  # -> [num_rays, num_samples]
         """Evenly spaced distances from near to far, jittered by up to half a spacing when perturbed."""
         steps = torch.linspace(0.0, 1.0, self.num_samples, device=nears.device)

@@ -44,7 +44,7 @@ def test_upsampling_concentrates_samples_near_the_surface():
     directions = torch.tensor([[0.0, 0.0, 1.0]]).repeat(8, 1)
     nears, fars = torch.full((8, 1), 1.0), torch.full((8, 1), 3.0)
     sampler = NeuSSampler(num_samples=32, num_importance=32, num_upsample_steps=4)
-    z_vals = sampler.sample_distances(origins, directions, nears, fars, sphere_sdf, perturb=False)
+    z_vals = sampler.upsample(origins, directions, sampler.uniform_distances(nears, fars, perturb=False), sphere_sdf)
     assert z_vals.shape == (8, 64)
     assert torch.all(z_vals[:, 1:] >= z_vals[:, :-1])
     near_surface = ((z_vals - 1.5).abs() < 0.1).sum(dim=1)
