@@ -77,3 +77,16 @@ def test_torchrun_launch_shares_one_run_folder(tmp_path):
     assert len(run_dirs) == 1
     checksums = [m["replica_weight_checksums"] for m in metrics(run_dirs[0]) if "replica_weight_checksums" in m]
     assert checksums and all(len(c) == 2 and c[0] == c[1] for c in checksums)
+
+
+def test_a_bad_checkpoint_stops_both_processes_with_one_line(tmp_path):
+    checkpoints = tmp_path / "nerfstudio_models"
+    checkpoints.mkdir()
+    (checkpoints / "step-000000001.ckpt").write_bytes(b"")
+    result = subprocess.run([str(BIN / "ns-train"), *map(str, TINY_RUN), "--output-dir", str(tmp_path), "--max-num-iterations", "2",
+                             "--machine.num-devices", "2", "--load-dir", str(checkpoints)],
+                            capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert result.returncode == 2, result.stderr[-3000:]
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "step-000000001.ckpt" in errors[0]  # rank 0 alone says it
+    assert "Traceback" not in result.stderr

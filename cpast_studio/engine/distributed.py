@@ -61,6 +61,7 @@ def _run_process(local_rank: int, world_size: int, init_method: str, config, tra
     else:  # share the cores instead of oversubscribing them
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // world_size))
     dist.init_process_group("nccl" if use_cuda else "gloo", init_method=init_method, rank=rank, world_size=world_size)
+    exit_code = 0
     try:
         config.timestamp = _broadcast(config.timestamp)  # one run folder, even under torchrun
         train_one(config)
@@ -69,9 +70,19 @@ def _run_process(local_rank: int, world_size: int, init_method: str, config, tra
             raise
         if rank == 0:
             print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
-        sys.exit(2)
+        exit_code = 2
     finally:
         dist.destroy_process_group()
+    _exit_without_finalizing(exit_code)
+
+
+def _exit_without_finalizing(exit_code: int) -> None:
+    """End the process without Python's interpreter shutdown. A gloo worker thread can still be
+    releasing a finished collective's tensors, which takes the GIL; during shutdown that aborts
+    the process (pytorch/pytorch#190489). Everything the run writes is already closed by now."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(exit_code)
 
 
 def _broadcast(value):
