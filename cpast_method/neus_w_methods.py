@@ -44,10 +44,9 @@ def neus_w_trainer_config(method_name: str = "neus-w") -> TrainerConfig:
     )
 
 
-def neus_w_fast_trainer_config(method_name: str = "neus-w-fast") -> TrainerConfig:
+def neus_w_fast_trainer_config(method_name: str = "neus-w-fast", max_steps: int = 600) -> TrainerConfig:
     """The same model on a hash grid with small MLPs and fewer samples: minutes on 2 CPU cores
-    (~0.6 s a step, so 600 steps and the mesh fit in 10 minutes)."""
-    max_steps = 600
+    (~0.3 s a step at 512 rays: 600 steps in about 3 minutes)."""
     return TrainerConfig(
         method_name=method_name,
         max_num_iterations=max_steps,
