@@ -15,7 +15,7 @@ from cpast_studio.viewer.viewer import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "examples" / "theater"
-STEPS = 200  # about 15 s on 2 free cores; the pause lands within the first 60
+STEPS = 600  # about 45 s on 2 cores beside the browser: the pause lands long before the end, even on a slow start
 FAST_RUN_FLAGS = (
     "--max-num-iterations", STEPS, "--mesh-resolution", 0, "--machine.device-type", "cpu", "--steps-per-log", 1,
     "--steps-per-eval-batch", 0, "--pipeline.datamanager.train-num-rays-per-batch", 64,
@@ -64,6 +64,8 @@ def test_train_with_the_viewer_pause_from_the_page_and_view_the_finished_run(tmp
         ], cwd=REPO)
         try:
             page = open_page(browser, url)
+            page.get_by_text("Training: step").wait_for(timeout=60000)  # the panel is connected
+            assert training.poll() is None, f"training ended after {logged_steps(run_dir)} steps, before the page could pause it"
             page.get_by_role("button", name="Pause training").click()
             page.get_by_role("button", name="Resume training").wait_for(timeout=60000)
             page.get_by_text("Paused").wait_for(timeout=30000)
