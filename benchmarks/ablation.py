@@ -120,7 +120,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", default=["theater", "chapel"])
     parser.add_argument("--regimes", nargs="+", default=["10", "all"], choices=["10", "all"])
-    parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget for all; cpast-fast alone defaults to 1500)")
+    parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget for all; cpast-fast alone defaults to 1200)")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_ablation"))
     args = parser.parse_args()

@@ -31,10 +31,11 @@ def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
 
 
 def cpast_fast_trainer_config() -> TrainerConfig:
-    # 1500 steps (~8 minutes with the mesh on 2 cores, inside the 10-minute budget): on the demo,
-    # against 600 steps, F1 at 1% of the width 30.9 -> 32.1 and the dome's chromaticity error
-    # 0.59 -> 0.41 of a gray mesh's (1000 steps: 31.6, 0.46), ns-eval-mesh defaults, one run each.
-    config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast", max_steps=1500))
+    # 1200 steps (6-8 minutes with the mesh on 2 cores: inside the 10-minute budget even on a slow
+    # day, which 1500 at 9.2 minutes was not by much): on the demo, F1 at 1% of the width and the
+    # dome's chromaticity error / a gray mesh's went 30.9, 0.59 (600 steps) -> 31.6, 0.46 (1000)
+    # -> 31.4, 0.40 (1200) -> 32.1, 0.41 (1500), ns-eval-mesh defaults, one run each.
+    config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast", max_steps=1200))
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
     # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0).
     config.pipeline.model.geometry_loss_mult = 0.5

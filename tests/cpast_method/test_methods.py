@@ -33,8 +33,8 @@ def test_cpast_has_the_papers_settings():
     fast = fast_config.pipeline.model
     assert (fast.geometry_loss, fast.geometry_loss_mult, fast.color_loss, fast.sdf_field.encoding) == ("dense", 0.5, "luminance", "hash")
     # its longer run stretches the schedules with it
-    assert (fast_config.max_num_iterations, fast.cos_anneal_end) == (1500, 375)
-    assert {group["scheduler"].max_steps for group in fast_config.optimizers.values()} == {1500}
+    assert (fast_config.max_num_iterations, fast.cos_anneal_end) == (1200, 300)
+    assert {group["scheduler"].max_steps for group in fast_config.optimizers.values()} == {1200}
     for name in ("cpast", "cpast-fast"):  # chroma of the surface alone, color photos' rays a quarter of each batch
         method = discover_methods()[name].config.pipeline
         assert (method.model.sdf_field.color_output, method.model.sdf_field.chroma_sees_appearance) == ("luminance_chroma", False)
