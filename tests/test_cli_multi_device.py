@@ -87,6 +87,6 @@ def test_a_bad_checkpoint_stops_both_processes_with_one_line(tmp_path):
                              "--machine.num-devices", "2", "--load-dir", str(checkpoints)],
                             capture_output=True, text=True, cwd=REPO, timeout=300)
     assert result.returncode == 2, result.stderr[-3000:]
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1 and "step-000000001.ckpt" in errors[0]  # rank 0 alone says it
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:") and "step-000000001.ckpt" in lines[0], result.stderr[-3000:]
     assert "Traceback" not in result.stderr

@@ -8,10 +8,13 @@ forward (the geometry loss, the eikonal term), which DDP's per-parameter hooks d
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import sys
-from typing import Callable, Iterable, Tuple
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable, Optional, Tuple
 
 import torch
 import torch.distributed as dist
@@ -43,15 +46,25 @@ def launch(config, train_one: Callable) -> None:
         return
     import torch.multiprocessing as mp
 
+    logging.getLogger("torch.multiprocessing.spawn").setLevel(logging.ERROR)  # "terminating process ..." after an error said here
     world_size = config.machine.num_devices
     init_method = f"tcp://127.0.0.1:{_free_port()}"
-    try:
-        mp.spawn(_run_process, args=(world_size, init_method, config, train_one), nprocs=world_size, join=True)
-    except mp.ProcessExitedException as error:
-        sys.exit(error.exit_code if error.exit_code and error.exit_code > 0 else 1)  # rank 0 said why
+    with tempfile.TemporaryDirectory(prefix="cpast-errors-") as error_dir:
+        try:
+            mp.spawn(_run_process, args=(world_size, init_method, config, train_one, error_dir), nprocs=world_size, join=True)
+        except mp.ProcessExitedException as error:
+            # The first replica to exit gets the others terminated, perhaps before they print:
+            # each one left its error in a file, and one of them is said here.
+            messages = [path.read_text(encoding="utf-8") for path in sorted(Path(error_dir).glob("rank-*.txt"))]
+            if messages:
+                print(f"error: {messages[0]}", file=sys.stderr)
+            sys.exit(error.exit_code if error.exit_code and error.exit_code > 0 else 1)
 
 
-def _run_process(local_rank: int, world_size: int, init_method: str, config, train_one: Callable) -> None:
+def _run_process(local_rank: int, world_size: int, init_method: str, config, train_one: Callable,
+                 error_dir: Optional[str] = None) -> None:
+    """One replica. A user error goes to `error_dir` (spawned by `launch`, whose process says it)
+    or, under torchrun, to rank 0's stderr."""
     from cpast_studio.utils.errors import CpastUserError
 
     rank = int(os.environ.setdefault("RANK", str(local_rank)))  # progress bars show on rank 0 only
@@ -68,8 +81,11 @@ def _run_process(local_rank: int, world_size: int, init_method: str, config, tra
     except CpastUserError as error:
         if os.environ.get("CPAST_DEBUG"):
             raise
-        if rank == 0:
-            print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
+        message = " ".join(str(error).split())
+        if error_dir is not None:
+            (Path(error_dir) / f"rank-{rank:04d}.txt").write_text(message, encoding="utf-8")
+        elif rank == 0:
+            print(f"error: {message}", file=sys.stderr)
         exit_code = 2
     finally:
         dist.destroy_process_group()
