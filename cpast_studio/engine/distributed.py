@@ -19,6 +19,8 @@ from typing import Callable, Iterable, Optional, Tuple
 import torch
 import torch.distributed as dist
 
+from cpast_studio.utils.errors import CpastUserError
+
 TORCHRUN_VARIABLES = ("RANK", "WORLD_SIZE", "LOCAL_RANK")
 
 
@@ -54,10 +56,10 @@ def launch(config, train_one: Callable) -> None:
             mp.spawn(_run_process, args=(world_size, init_method, config, train_one, error_dir), nprocs=world_size, join=True)
         except mp.ProcessExitedException as error:
             # The first replica to exit gets the others terminated, perhaps before they print:
-            # each one left its error in a file, and one of them is said here.
+            # each one left its error in a file, and the command reports one of them.
             messages = [path.read_text(encoding="utf-8") for path in sorted(Path(error_dir).glob("rank-*.txt"))]
             if messages:
-                print(f"error: {messages[0]}", file=sys.stderr)
+                raise CpastUserError(messages[0]) from None
             sys.exit(error.exit_code if error.exit_code and error.exit_code > 0 else 1)
 
 
@@ -65,8 +67,6 @@ def _run_process(local_rank: int, world_size: int, init_method: str, config, tra
                  error_dir: Optional[str] = None) -> None:
     """One replica. A user error goes to `error_dir` (spawned by `launch`, whose process says it)
     or, under torchrun, to rank 0's stderr."""
-    from cpast_studio.utils.errors import CpastUserError
-
     rank = int(os.environ.setdefault("RANK", str(local_rank)))  # progress bars show on rank 0 only
     use_cuda = config.machine.device_type != "cpu" and torch.cuda.is_available()
     if use_cuda:
@@ -81,11 +81,10 @@ def _run_process(local_rank: int, world_size: int, init_method: str, config, tra
     except CpastUserError as error:
         if os.environ.get("CPAST_DEBUG"):
             raise
-        message = " ".join(str(error).split())
         if error_dir is not None:
-            (Path(error_dir) / f"rank-{rank:04d}.txt").write_text(message, encoding="utf-8")
+            (Path(error_dir) / f"rank-{rank:04d}.txt").write_text(str(error), encoding="utf-8")
         elif rank == 0:
-            print(f"error: {message}", file=sys.stderr)
+            print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
         exit_code = 2
     finally:
         dist.destroy_process_group()
