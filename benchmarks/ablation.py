@@ -5,10 +5,10 @@
     python benchmarks/ablation.py --scenes theater --steps 300
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
-(`cpast-fast` is the last row; the geometry losses with its lambda), extracts its mesh, and scores it against the scene's ground truth
-with ns-eval-mesh's procedure. The ground truth is cropped to the scene sphere that the
-dataparser derives (the region every method reconstructs; the generated plaza reaches far beyond
-it). Thresholds are fractions of the building's width (scene.json). Writes, under
+(`cpast-fast` is the last row; the geometry losses use its lambda), extracts its mesh, and
+scores it against the scene's ground truth with ns-eval-mesh's procedure. The ground truth is
+cropped to the scene sphere that the dataparser derives (the region every method reconstructs;
+the generated plaza reaches far beyond it). Thresholds are fractions of the building's width (scene.json). Writes, under
 benchmarks/results/: ablation.md (the table), ablation.json, and ablation_<scene>_<regime>.png
 (the meshes side by side).
 """
