@@ -9,7 +9,7 @@ fused.ply + .vis, or the sparse points and their tracks) -> a scalar loss.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, Tuple
 
 import torch
 from torch import Tensor, nn
@@ -18,11 +18,17 @@ from cpast_studio.data.point_cloud import VisiblePointCloud
 
 
 class PointCloudSDFLoss(nn.Module):
-    """Pulls the zero level set onto the points seen by a random image of the batch."""
+    """Pulls the zero level set onto the points seen by a random image of the batch. The points
+    and their visibility are buffers (they move with the model), and the draw happens on the
+    model's device without reading anything back to the host: a CUDA step never waits on it."""
 
     def __init__(self, points: VisiblePointCloud, weight: float = 0.1, num_points: int = 4096, learnable_weight: bool = False):
         super().__init__()
-        self.points = points
+        self.points = points  # the cloud it draws from (the buffers below are its tensors)
+        # not persistent: checkpoints hold weights, the points come from the workspace
+        self.register_buffer("positions", points.positions, persistent=False)  # [num_points, 3]
+        self.register_buffer("offsets", points.offsets, persistent=False)  # [num_images + 1]
+        self.register_buffer("point_indices", points.point_indices, persistent=False)  # [num_observations]
         self.num_points = num_points
         self.learnable_weight = learnable_weight
         if learnable_weight:
@@ -38,20 +44,25 @@ class PointCloudSDFLoss(nn.Module):
             return 0.5 * torch.exp(-2.0 * self.log_sigma)
         return torch.tensor(self.weight)
 
-    def sample_points(self, image_indices: Tensor) -> Tensor:  # [num_rays] -> [k, 3]
-        """Up to num_points of the points visible from one randomly chosen image of the batch."""
-        device = image_indices.device
-        image = int(image_indices[torch.randint(len(image_indices), (1,), device=device)])
-        visible = self.points.indices_visible_from(image)
-        if len(visible) > self.num_points:
-            visible = visible[torch.randperm(len(visible), device=visible.device)[: self.num_points]]
-        return self.points.positions[visible].to(device)
+    def sample_points(self, image_indices: Tensor) -> Tuple[Tensor, Tensor]:  # [num_rays] -> [num_points, 3], []
+        """num_points draws, with replacement, from the points visible from one random image of
+        the batch, and whether that image sees any point (if not, the draws mean nothing)."""
+        device = self.positions.device
+        # [1]-shaped indices throughout: indexing with a 0-d tensor reads its value on the host
+        image = image_indices.to(device)[torch.randint(len(image_indices), (1,), device=device)]
+        first, end = self.offsets[image], self.offsets[image + 1]  # [1], [1]
+        # float64: exact enough for any count of points an image sees
+        draws = first + (torch.rand(self.num_points, device=device, dtype=torch.float64) * (end - first)).long()
+        draws = torch.minimum(draws, (end - 1).clamp(min=0))  # in range even for an image that sees nothing
+        return self.positions[self.point_indices[draws]], (end > first).squeeze(0)
 
     def forward(self, sdf_fn: Callable[[Tensor], Tensor], image_indices: Tensor) -> Tensor:
-        positions = self.sample_points(image_indices)
-        if positions.shape[0] == 0:
+        if self.point_indices.numel() == 0:
             return torch.zeros((), device=image_indices.device)
+        positions, sees_points = self.sample_points(image_indices)
         mean_abs_sdf = sdf_fn(positions).abs().mean()
         if self.learnable_weight:
-            return 0.5 * torch.exp(-2.0 * self.log_sigma) * mean_abs_sdf + self.log_sigma
-        return self.weight * mean_abs_sdf
+            loss = 0.5 * torch.exp(-2.0 * self.log_sigma) * mean_abs_sdf + self.log_sigma
+        else:
+            loss = self.weight * mean_abs_sdf
+        return torch.where(sees_points, loss, torch.zeros_like(loss))

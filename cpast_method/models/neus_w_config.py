@@ -59,7 +59,8 @@ class NeuSWModelConfig(ModelConfig):
     geometry_loss_mult: float = 0.1
     """lambda of the geometry loss (the paper: 0.1)."""
     geometry_loss_num_points: int = 4096
-    """Points of the chosen image used per step (a random subset: cost stays bounded)."""
+    """Draws per step from the chosen image's points (a fixed count, with replacement: the cost
+    stays bounded and the step reads nothing back from the device)."""
     geometry_loss_learnable: bool = False
     """Learn lambda (uncertainty weighting, starting at geometry-loss-mult) instead of keeping it fixed."""
     cos_anneal_end: int = 50000

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Callable, Dict, Optional
 
 from torch import Tensor
 
@@ -64,18 +64,22 @@ class RayBundle:
             metadata={key: value[index] for key, value in self.metadata.items()},
         )
 
-    def to(self, device) -> "RayBundle":
-        def move(value):
-            return None if value is None else value.to(device)
+    def map(self, function: Callable[[Tensor], Tensor]) -> "RayBundle":
+        """The bundle with `function` applied to each of its tensors."""
+        def apply(value):
+            return None if value is None else function(value)
 
         return RayBundle(
-            origins=self.origins.to(device),
-            directions=self.directions.to(device),
-            camera_indices=self.camera_indices.to(device),
-            nears=move(self.nears),
-            fars=move(self.fars),
-            metadata={key: value.to(device) for key, value in self.metadata.items()},
+            origins=function(self.origins),
+            directions=function(self.directions),
+            camera_indices=function(self.camera_indices),
+            nears=apply(self.nears),
+            fars=apply(self.fars),
+            metadata={key: function(value) for key, value in self.metadata.items()},
         )
+
+    def to(self, device) -> "RayBundle":
+        return self.map(lambda value: value.to(device))
 
     def samples_between(self, starts: Tensor, ends: Tensor) -> RaySamples:
         """Samples with the given per-ray intervals `[num_rays, num_samples, 1]`."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Dict, Tuple
 
 import torch
@@ -13,6 +14,14 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.datamanager_config import VanillaDataManagerConfig
 from cpast_studio.data.image_dataset import PixelTable, load_split_images
 from cpast_studio.data.pixel_sampler import PixelSampler
+
+
+def to_device(tensor: Tensor, device: torch.device) -> Tensor:
+    """A batch tensor made on the host, on `device`. To a GPU it goes from pinned memory and
+    without waiting: the copy is queued like a kernel, and the host goes on."""
+    if device.type != "cuda":
+        return tensor.to(device)
+    return tensor.pin_memory().to(device, non_blocking=True)
 
 
 class VanillaDataManager:
@@ -49,7 +58,8 @@ class VanillaDataManager:
             BatchKey.IS_GRAY: is_gray[image_index],
             BatchKey.IMAGE_INDEX: image_index,
         }
-        return ray_bundle.to(self.device), {key: value.to(self.device) for key, value in batch.items()}
+        move = functools.partial(to_device, device=self.device)
+        return ray_bundle.map(move), {key: move(value) for key, value in batch.items()}
 
     def next_train(self, step: int) -> Tuple[RayBundle, Dict[str, Tensor]]:
         indices = self.train_sampler.sample_indices(self.generator)

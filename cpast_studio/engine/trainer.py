@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import random
 import sys
 import time
@@ -113,7 +114,9 @@ class Trainer:
         return save_checkpoint(self.checkpoint_dir, step, payload, self.config.save_only_latest_checkpoint)
 
     def train_iteration(self, step: int) -> Optional[Dict[str, float]]:
-        """One optimizer step; None (and no update at all) when the loss is NaN or infinite."""
+        """One optimizer step; None (and no update at all) when the loss is NaN or infinite.
+        It reads from the device once, after backward: the losses, for that decision and the log
+        (`read_scalars`). With mixed precision, torch's GradScaler reads once more."""
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
         self.optimizers.zero_grad_all()
@@ -121,10 +124,12 @@ class Trainer:
         with torch.autocast(device_type=self.device.type, enabled=autocast):
             _, losses, metrics = self.pipeline.get_train_loss_dict(step)
             total_loss = sum(losses.values())
-        if self.world_size == 1 and not torch.isfinite(total_loss):
-            return None
         self.grad_scaler.scale(total_loss).backward()
-        logged_loss = float(total_loss.detach())
+        names = [*losses, *metrics]
+        total, *scalars = read_scalars([total_loss, *losses.values(), *metrics.values()])
+        if self.world_size == 1 and not math.isfinite(total):
+            return None  # the gradients are not applied; the next step's zero_grad drops them
+        logged_loss = total
         if self.world_size > 1:
             all_finite, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
             if not all_finite:
@@ -135,8 +140,7 @@ class Trainer:
         self.optimizers.scheduler_step_all()
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.AFTER_TRAIN_ITERATION)
-        values = {name: float(value.detach()) for name, value in losses.items()}
-        values.update({name: float(value.detach()) for name, value in metrics.items()})
+        values = dict(zip(names, scalars))
         values["loss"] = logged_loss  # over all replicas' rays
         return values
 
@@ -236,3 +240,9 @@ class Trainer:
 
         path = export_surface_mesh(self.pipeline, self.base_dir / "mesh.ply", self.config.mesh_resolution)
         print(f"Mesh written to {path}")
+
+
+def read_scalars(tensors) -> list:
+    """Scalar tensors as floats, in one copy from the device (each float() would wait on its own)."""
+    return torch.stack([tensor.detach().float().reshape(()) for tensor in tensors]).tolist()
+

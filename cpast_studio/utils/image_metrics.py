@@ -44,11 +44,14 @@ def _check_images(rendered: Tensor, target: Tensor) -> None:
 def psnr(rendered: Tensor, target: Tensor, valid: Optional[Tensor] = None) -> Tensor:
     """Peak signal-to-noise ratio (dB, peak 1) over the valid pixels and all channels: []."""
     _check_images(rendered, target)
-    mask = _valid_mask(rendered, valid)
-    if not mask.any():
-        raise ValueError("no valid pixels to compare")
     squared_errors = (rendered.double() - target.double()) ** 2  # [h, w, c]
-    mse = squared_errors[mask].mean()
+    if valid is None:  # the training metric: no mask, so nothing to read back from the device
+        mse = squared_errors.mean()
+    else:
+        mask = _valid_mask(rendered, valid)
+        if not mask.any():
+            raise ValueError("no valid pixels to compare")
+        mse = squared_errors[mask].mean()
     return (-10.0 * torch.log10(mse.clamp(min=1e-10))).float()
 
 

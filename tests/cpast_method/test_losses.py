@@ -66,11 +66,30 @@ def test_geometry_loss_subsamples_and_its_gradient_pulls_the_surface_to_the_poin
     positions = 0.7 * positions / np.linalg.norm(positions, axis=1, keepdims=True)
     cloud = VisiblePointCloud.from_lists(positions, np.zeros((500, 3), np.uint8), [np.arange(500)])
     loss = PointCloudSDFLoss(cloud, weight=0.1, num_points=64)
-    assert loss.sample_points(torch.zeros(4, dtype=torch.long)).shape == (64, 3)
+    assert loss.sample_points(torch.zeros(4, dtype=torch.long))[0].shape == (64, 3)
     radius = torch.tensor(0.5, requires_grad=True)
     value = loss(lambda x: x.norm(dim=-1, keepdim=True) - radius, torch.zeros(4, dtype=torch.long))
     value.backward()
     assert radius.grad.item() < 0  # growing the sphere towards the points lowers the loss
+
+
+def test_geometry_loss_draws_only_the_chosen_images_points_and_all_of_them():
+    cloud = VisiblePointCloud.from_lists(np.arange(30, dtype=np.float32).reshape(10, 3), np.zeros((10, 3), np.uint8), [np.arange(6), np.arange(6, 10), np.array([], np.int64)])
+    loss = PointCloudSDFLoss(cloud, num_points=400)
+    torch.manual_seed(0)
+    for image, expected in ((0, range(6)), (1, range(6, 10))):
+        drawn, sees_points = loss.sample_points(torch.full((5,), image))
+        assert bool(sees_points) and drawn.shape == (400, 3)
+        assert set((drawn[:, 0] / 3).long().tolist()) == set(expected)  # every visible point, nothing else
+
+
+def test_an_image_that_sees_no_points_adds_no_geometry_loss():
+    cloud = VisiblePointCloud.from_lists(np.full((2, 3), 0.9, np.float32), np.zeros((2, 3), np.uint8), [np.array([0, 1]), np.array([], np.int64)])
+    for learnable in (False, True):
+        loss = PointCloudSDFLoss(cloud, learnable_weight=learnable)
+        assert not bool(loss.sample_points(torch.ones(3, dtype=torch.long))[1])
+        assert loss(sphere_sdf, torch.ones(3, dtype=torch.long)).item() == 0.0
+        assert loss(sphere_sdf, torch.zeros(3, dtype=torch.long)).item() != 0.0
 
 
 def test_learnable_weight_starts_at_lambda_and_is_trained():

@@ -11,6 +11,7 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.point_cloud import VisiblePointCloud
 from cpast_studio.data.scene_box import SceneBox
 from cpast_studio.plugins.registry import discover_dataparsers, discover_methods
+from cpast_studio.utils.host_reads import HostReads
 
 SDF_METHODS = ["neus", "neus-facto", "neus-w", "neus-w-fast"]
 
@@ -115,3 +116,20 @@ def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
     second = render(**{APPEARANCE_INDEX: torch.ones(4, dtype=torch.long)})
     assert not torch.allclose(first, second)
     assert not torch.allclose(average, first) and not torch.allclose(average, second)
+
+
+@pytest.mark.parametrize("method", [*SDF_METHODS, "cpast", "cpast-fast"])
+def test_a_training_step_reads_no_value_back_from_the_device(method):
+    """On CUDA each host read would make the step wait for the GPU (issue 4: no sync in the step)."""
+    model = _model_from_flags(method, ["--pipeline.model.geometry-loss", "dense"], _metadata())
+    with HostReads() as reads:
+        sum(_losses(model).values()).backward()
+    assert not reads.places, dict(reads.places)
+
+
+def test_the_host_read_finder_sees_item_and_masks():
+    values = torch.tensor([1.0, -2.0, 3.0])
+    with HostReads() as reads:
+        float(values.sum())
+        values[values > 0].sum()
+    assert sorted(op for op, _ in reads.places) == ["_local_scalar_dense", "index"]

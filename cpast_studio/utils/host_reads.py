@@ -1,0 +1,56 @@
+"""Find where code reads tensor values back to the host: on CUDA each such read waits for the
+device to finish its queued work (torch.cuda.set_sync_debug_mode catches them there; this also
+works on the CPU, so tests can hold a training step to it)."""
+
+from __future__ import annotations
+
+import traceback
+from collections import Counter
+from typing import Tuple
+
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+# ops whose result on the host depends on tensor values: .item() / int() / float() / bool() /
+# `if tensor`, and ops whose output size does (the host must know it to allocate)
+READING_OPS = frozenset({
+    "_local_scalar_dense", "nonzero", "masked_select", "unique_consecutive", "_unique2", "unique_dim", "repeat_interleave",
+})
+
+
+def _indexes_with_a_mask(name: str, args) -> bool:  # tensor[bool_mask] finds the mask's True entries first
+    if name not in ("index", "index_put", "index_put_") or len(args) < 2:
+        return False
+    return any(isinstance(index, torch.Tensor) and index.dtype == torch.bool for index in args[1] or ())
+
+
+# torch's Adam (not fused, not capturable) keeps its step counts on the CPU and reads them
+# there: no wait on the device
+HOST_SIDE_CODE = ("torch/optim/",)
+
+
+class HostReads(TorchDispatchMode):
+    """Counts host reads of tensor values in its `with` block, by the line of our code that made
+    them (reads made inside HOST_SIDE_CODE are not counted).
+
+        with HostReads() as reads:
+            step()
+        assert not reads.places, reads.places
+    """
+
+    def __init__(self, package_root: str = "cpast") -> None:
+        super().__init__()
+        self.package_root = package_root
+        self.places: Counter[Tuple[str, str]] = Counter()  # (op, "file:line") -> count
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        name = func.overloadpacket.__name__
+        if name in READING_OPS or _indexes_with_a_mask(name, args):
+            stack = traceback.extract_stack()[:-1]
+            if not any(part in frame.filename for frame in stack for part in HOST_SIDE_CODE):
+                self.places[(name, self._caller(stack))] += 1
+        return func(*args, **(kwargs or {}))
+
+    def _caller(self, stack) -> str:
+        ours = [frame for frame in stack if self.package_root in frame.filename and frame.filename != __file__]
+        return f"{ours[-1].filename}:{ours[-1].lineno}" if ours else "?"
