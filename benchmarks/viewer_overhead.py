@@ -10,8 +10,12 @@ metrics.jsonl lines as they appear, in wall time and in the training process's C
 --client chromium: headless Chromium on the page, its camera left alone; the render that a new
 view gets (refined, at --viewer.still-resolution) must be done within --skip steps. Chromium
 draws the page with software WebGL on the same cores, which a browser on another machine does
-not: --client websocket connects a bare viser client instead (it takes the scene and every
-update, and sends no camera). Writes benchmarks/results/viewer_overhead_<client>.md.
+not do; the table gives Chromium's CPU time per training step. --client websocket: a bare viser
+client, as a browser on another machine: it takes the scene and every update and sends one camera
+(the first photo's view), which the viewer renders, then renders again as the model trains
+(within --viewer.refresh-fraction of the time); the table counts the renders it received while
+timed. The table gives each repeat and the median. Writes
+benchmarks/results/viewer_overhead_<client>.md.
 
 On a machine that other programs share, run it with OMP_WAIT_POLICY=PASSIVE: spinning OpenMP
 threads otherwise make the run without the viewer several times slower (libgomp spins less once a
@@ -24,13 +28,14 @@ import argparse
 import contextlib
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Iterator, List, Sequence, Tuple
+from typing import Callable, Iterator, List, Sequence, Tuple
 
 from cpast_studio.viewer.headless import launch_chromium, open_page, start_serving
 from cpast_studio.viewer.viewer import free_port
@@ -49,34 +54,56 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-class StepClock:
-    """When each line of a run's metrics.jsonl appeared, and the run's CPU time then (polled
-    every 20 ms). Wall time is what a user waits; CPU time per step is what the viewer adds
-    even when other programs share the machine."""
+def chromium_cpu_seconds() -> float:
+    """CPU time of this benchmark's Chromium processes, their exited children included."""
+    total = 0.0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            name, fields = stat.read_text().split(" (", 1)[1].rsplit(")", 1)
+            fields = fields.split()
+            if "chrom" in name and _descends_from(int(stat.parent.name), os.getpid()):
+                total += sum(int(value) for value in fields[11:15])
+    return total / os.sysconf("SC_CLK_TCK")
 
-    def __init__(self, metrics: Path, pid: int) -> None:
-        self.metrics, self.pid, self.times, self.cpu, self._stop = metrics, pid, [], [], threading.Event()
+
+def _descends_from(pid: int, ancestor: int) -> bool:
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    return False
+
+
+class StepClock:
+    """When each line of a run's metrics.jsonl appeared, the run's CPU time then, and the
+    client's (polled every 20 ms). Wall time is what a user waits; CPU time per step is what the
+    viewer adds even when other programs share the machine."""
+
+    def __init__(self, metrics: Path, pid: int, client_cpu: Callable[[], float] = lambda: 0.0) -> None:
+        self.metrics, self.pid, self.client_cpu = metrics, pid, client_cpu
+        self.samples: List[Tuple[float, float, float]] = []  # per line: (time, run's CPU s, client's CPU s)
+        self._stop = threading.Event()
         threading.Thread(target=self._poll, daemon=True).start()
 
     def _poll(self) -> None:
         while not self._stop.is_set():
             count = len(self.metrics.read_text().splitlines()) if self.metrics.exists() else 0
-            if count > len(self.times):
-                now, cpu = time.monotonic(), cpu_seconds(self.pid)
-                self.times.extend([now] * (count - len(self.times)))
-                self.cpu.extend([cpu] * (count - len(self.cpu)))
+            if count > len(self.samples):
+                sample = (time.monotonic(), cpu_seconds(self.pid), self.client_cpu())
+                self.samples.extend([sample] * (count - len(self.samples)))
             time.sleep(0.02)
 
-    def rates(self, first: int, count: int, timeout: float = 3600.0) -> Tuple[float, float]:
-        """(steps per second, CPU seconds per step) over steps first..first + count."""
+    def rates(self, first: int, count: int, timeout: float = 3600.0) -> Tuple[float, float, float]:
+        """(steps per second, the run's and the client's CPU seconds per step) over steps
+        first..first + count."""
         deadline = time.monotonic() + timeout
-        while len(self.times) <= first + count:
+        while len(self.samples) <= first + count:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"{self.metrics}: step {first + count} not reached in {timeout:.0f} s")
             time.sleep(0.1)
         self._stop.set()
-        last = first + count
-        return count / (self.times[last] - self.times[first]), (self.cpu[last] - self.cpu[first]) / count
+        (began, run_began, client_began), (ended, run_ended, client_ended) = self.samples[first], self.samples[first + count]
+        return count / (ended - began), (run_ended - run_began) / count, (client_ended - client_began) / count
 
 
 def train_command(output: Path, vis: str, data: Path, extra: Sequence[str]) -> List:
@@ -103,59 +130,113 @@ def chromium_on_page(playwright, url: str, clock: StepClock, skip: int, extra: S
     browser = launch_chromium(playwright)
     try:
         open_page(browser, url).get_by_text(f"Render: RGB, {still_resolution(extra)} x").wait_for(timeout=3600000)
-        if len(clock.times) >= skip:
-            raise RuntimeError(f"the first render arrived after step {len(clock.times)}: raise --skip")
+        if len(clock.samples) >= skip:
+            raise RuntimeError(f"the first render arrived after step {len(clock.samples)}: raise --skip")
         yield
     finally:
         browser.close()
 
 
+def first_photo_camera(data: Path, width: int = 800) -> dict:
+    """viser's camera message for a canvas `width` pixels wide showing the first training photo's
+    view, in the viewer's frame (neus-w-fast's dataparser normalizes the scene)."""
+    import copy
+
+    import cv2  # noqa: F401  (before pycolmap: PNG writes otherwise break)
+    from cpast_studio.plugins.registry import discover_methods
+    from cpast_studio.viewer.view_cameras import photo_view
+
+    dataparser = copy.deepcopy(discover_methods()["neus-w-fast"].config.pipeline.datamanager.dataparser)
+    dataparser.data = data
+    view = photo_view(dataparser.setup().get_dataparser_outputs("train").cameras, 0)
+    pose = view.camera_to_world()
+    floats = lambda values: [float(value) for value in values]  # noqa: E731  (msgpack takes no numpy scalars)
+    return {
+        "type": "ViewerCameraMessage", "wxyz": floats(view.wxyz), "position": floats(view.position), "fov": view.fov,
+        "near": 0.01, "far": 1000.0, "image_width": width, "image_height": round(width / view.aspect),
+        "look_at": floats(pose[:, 3] + pose[:, 2]), "up_direction": floats(-pose[:, 1]),
+    }
+
+
+def render_reports(frame: bytes) -> List[str]:
+    """The viewer's "Render: ..." lines (one per finished render: size, step, seconds) in one
+    frame that viser sends (see viser.infra's _message_producer: two lengths, zstd-compressed
+    msgpack, then raw buffers)."""
+    import msgspec
+    import zstandard
+
+    size, compressed = int.from_bytes(frame[:8], "little"), int.from_bytes(frame[8:16], "little")
+    payload = zstandard.ZstdDecompressor().decompress(frame[16 : 16 + compressed], max_output_size=size)
+    texts = [message.get("updates", {}).get("_markdown", "") for message in msgspec.msgpack.decode(payload)["messages"]
+             if message["type"] == "GuiUpdateMessage"]
+    return [text for text in texts if text.startswith("Render: ")]
+
+
 @contextlib.contextmanager
-def websocket_client(url: str) -> Iterator[None]:
-    """A bare viser client: it takes the scene and every update and sends nothing (no camera, so
-    no render): what the viewer costs training with a browser elsewhere, its page drawn."""
+def websocket_client(url: str, camera: dict) -> Iterator[List[float]]:
+    """A bare viser client, as a browser elsewhere: it takes the scene and every update and sends
+    one camera. Yields the renders' reports as they arrive: (time.monotonic(), "Render: ...")."""
     import asyncio
 
+    import msgspec
     import viser
     import websockets
 
-    stop = threading.Event()
+    stop, renders, failures = threading.Event(), [], []
 
     async def listen() -> None:
         address = url.replace("http://", "ws://", 1)
         async with websockets.connect(address, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as socket:
+            await socket.send(msgspec.msgpack.encode(camera))
             while not stop.is_set():
                 try:
-                    await asyncio.wait_for(socket.recv(), 0.5)
+                    frame = await asyncio.wait_for(socket.recv(), 0.5)
                 except asyncio.TimeoutError:
-                    pass
+                    continue
+                renders.extend((time.monotonic(), report) for report in render_reports(frame))
 
-    thread = threading.Thread(target=lambda: asyncio.run(listen()), daemon=True)
+    def run() -> None:
+        try:
+            asyncio.run(listen())
+        except Exception as error:  # the timing must not go on without a client
+            failures.append(error)
+
+    thread = threading.Thread(target=run, daemon=True)
     thread.start()
     try:
-        yield
+        yield renders
     finally:
         stop.set()
         thread.join(10)
+    if failures:
+        raise RuntimeError(f"the websocket client failed: {failures[0]!r}")
 
 
-def with_viewer(playwright, client: str, output: Path, data: Path, skip: int, steps: int, extra: Sequence[str]) -> Tuple[float, float]:
-    """(steps/s, CPU s/step) over steps skip..skip + steps with an idle client on the viewer."""
+Rates = Tuple[float, float, float, List[str]]  # steps/s, the run's and the client's CPU s/step, renders finished while timed
+
+
+def with_viewer(playwright, client: str, output: Path, data: Path, skip: int, steps: int, extra: Sequence[str]) -> Rates:
+    """Rates over steps skip..skip + steps with an idle client on the viewer."""
     process, url = start_serving(train_command(output, "viewer", data, extra), cwd=REPO)
     try:
+        if client == "chromium":
+            clock = StepClock(output / "bench" / "neus-w-fast" / "viewer" / "metrics.jsonl", process.pid, chromium_cpu_seconds)
+            with chromium_on_page(playwright, url, clock, skip, extra):
+                return (*clock.rates(skip, steps), [])  # renders: not followed in the page
         clock = StepClock(output / "bench" / "neus-w-fast" / "viewer" / "metrics.jsonl", process.pid)
-        connected = chromium_on_page(playwright, url, clock, skip, extra) if client == "chromium" else websocket_client(url)
-        with connected:
-            return clock.rates(skip, steps)
+        with websocket_client(url, first_photo_camera(data)) as renders:
+            rates = clock.rates(skip, steps)
+            began, ended = clock.samples[skip][0], clock.samples[skip + steps][0]
+            return (*rates, [f"{report[8:]}, {when - began:+.0f} s" for when, report in renders if when <= ended])
     finally:
         process.kill()
 
 
-def without_viewer(output: Path, data: Path, skip: int, steps: int, extra: Sequence[str]) -> Tuple[float, float]:
+def without_viewer(output: Path, data: Path, skip: int, steps: int, extra: Sequence[str]) -> Rates:
     command = train_command(output, "none", data, extra)
     process = subprocess.Popen([*map(str, command)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        return StepClock(output / "bench" / "neus-w-fast" / "none" / "metrics.jsonl", process.pid).rates(skip, steps)
+        return (*StepClock(output / "bench" / "neus-w-fast" / "none" / "metrics.jsonl", process.pid).rates(skip, steps), [])
     finally:
         process.kill()
 
@@ -193,33 +274,59 @@ def main() -> None:
     write_results(rows, args)
 
 
-def describe(rate: Tuple[float, float]) -> str:
+def describe(rate: Rates) -> str:
     return f"{rate[0]:.3f} steps/s, {rate[1]:.3f} CPU s/step"
 
 
-def change(viewer: float, plain: float) -> str:
-    return f"{viewer / plain - 1:+.1%}"
+def change(viewer: float, plain: float) -> float:
+    return viewer / plain - 1
+
+
+def refresh_note(extra: Sequence[str]) -> str:
+    """What renders of an unchanged view cost on average, by the viewer's design."""
+    from cpast_studio.configs.base_config import ViewerConfig
+    from cpast_studio.viewer.render_thread import CHUNK_SHARE_OF_STEP
+
+    flags = [str(flag) for flag in extra]
+    flag = "--viewer.refresh-fraction"
+    fraction = float(flags[flags.index(flag) + 1]) if flag in flags else ViewerConfig().refresh_fraction
+    slowdown = CHUNK_SHARE_OF_STEP / (1 + CHUNK_SHARE_OF_STEP)  # a chunk of half a step after each step
+    return (
+        f"Renders of the unchanged view (the model trained on) take at most {fraction:.0%} of the time "
+        f"(--viewer.refresh-fraction: a render of s seconds waits s / {fraction:g} for the next), and "
+        f"training runs {1 - slowdown:.0%} as fast during one (render chunks of {CHUNK_SHARE_OF_STEP:g} step "
+        f"between steps): on average they cost at most {fraction * slowdown:.1%}, on top of the change measured "
+        "above where no render falls into the timed steps."
+    )
 
 
 def write_results(rows, args) -> None:
     extra = f" -- {' '.join(args.extra)}" if args.extra else ""
     policy = f"OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']} " if "OMP_WAIT_POLICY" in os.environ else ""
+    chromium = args.client == "chromium"
+    client_column = "Chromium's CPU s/step" if chromium else "renders until the window's end (size, step, seconds; when)"
     lines = [
         "# Training speed with an idle browser on the viewer", "",
         f"`{policy}python benchmarks/viewer_overhead.py --steps {args.steps} --skip {args.skip} --repeats {args.repeats} --client {args.client}{extra}`",
         f"(neus-w-fast on the demo scene, CPU): steps {args.skip}..{args.skip + args.steps} of a run without the viewer and of",
         f"one with it and an idle {args.client} client.", "",
-        "| repeat | steps/s, no viewer | steps/s, idle client | change | CPU s/step, no viewer | CPU s/step, idle client | change |",
-        "|---|---|---|---|---|---|---|",
+        f"| repeat | steps/s, no viewer | steps/s, idle client | change | CPU s/step, no viewer | CPU s/step, idle client | change | {client_column} |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for repeat, plain, viewer in rows:
+        client = f"{viewer[2]:.3f}" if chromium else "; ".join(viewer[3])
         lines.append(
-            f"| {repeat} | {plain[0]:.3f} | {viewer[0]:.3f} | {change(viewer[0], plain[0])} "
-            f"| {plain[1]:.3f} | {viewer[1]:.3f} | {change(viewer[1], plain[1])} |"
+            f"| {repeat} | {plain[0]:.3f} | {viewer[0]:.3f} | {change(viewer[0], plain[0]):+.1%} "
+            f"| {plain[1]:.3f} | {viewer[1]:.3f} | {change(viewer[1], plain[1]):+.1%} | {client} |"
         )
+    speed = statistics.median(change(viewer[0], plain[0]) for _, plain, viewer in rows)
+    cpu = statistics.median(change(viewer[1], plain[1]) for _, plain, viewer in rows)
+    lines.append(f"| median | | | {speed:+.1%} | | | {cpu:+.1%} | |")
+    lines += ["", refresh_note(args.extra)]
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"viewer_overhead_{args.client}.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print("\n".join(lines[-len(rows) - 3 :]))
     print(f"wrote {path}")
 
 
