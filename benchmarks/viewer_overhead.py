@@ -48,9 +48,16 @@ RUN_FLAGS = (
 )  # killed once timed
 
 
+def process_stat(pid: int) -> Tuple[str, List[str]]:
+    """(name, the fields after it) of /proc/<pid>/stat: fields[1] is the parent, [11:15] the CPU
+    ticks of the process and of its exited children (user, system)."""
+    name, fields = Path(f"/proc/{pid}/stat").read_text().split(" (", 1)[1].rsplit(")", 1)
+    return name, fields.split()
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process, all its threads (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    fields = process_stat(pid)[1]
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
@@ -58,10 +65,10 @@ def chromium_cpu_seconds() -> float:
     """CPU time of this benchmark's Chromium processes, their exited children included."""
     total = 0.0
     for stat in Path("/proc").glob("[0-9]*/stat"):
-        with contextlib.suppress(OSError):
-            name, fields = stat.read_text().split(" (", 1)[1].rsplit(")", 1)
-            fields = fields.split()
-            if "chrom" in name and _descends_from(int(stat.parent.name), os.getpid()):
+        with contextlib.suppress(OSError):  # a process that ended meanwhile
+            pid = int(stat.parent.name)
+            name, fields = process_stat(pid)
+            if "chrom" in name and _descends_from(pid, os.getpid()):
                 total += sum(int(value) for value in fields[11:15])
     return total / os.sysconf("SC_CLK_TCK")
 
@@ -70,7 +77,7 @@ def _descends_from(pid: int, ancestor: int) -> bool:
     while pid > 1:
         if pid == ancestor:
             return True
-        pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        pid = int(process_stat(pid)[1][1])
     return False
 
 
@@ -114,13 +121,13 @@ def train_command(output: Path, vis: str, data: Path, extra: Sequence[str]) -> L
     ]
 
 
-def still_resolution(extra: Sequence[str]) -> int:
-    """The longest side of a stopped camera's render in this run."""
+def viewer_setting(extra: Sequence[str], name: str):
+    """A ViewerConfig field in this run: its --viewer.<name> flag among `extra`, or the default."""
     from cpast_studio.configs.base_config import ViewerConfig
 
-    flags = [str(flag) for flag in extra]
-    flag = "--viewer.still-resolution"
-    return int(flags[flags.index(flag) + 1]) if flag in flags else ViewerConfig().still_resolution
+    default = getattr(ViewerConfig(), name)
+    flags, flag = [str(flag) for flag in extra], f"--viewer.{name.replace('_', '-')}"
+    return type(default)(flags[flags.index(flag) + 1]) if flag in flags else default
 
 
 @contextlib.contextmanager
@@ -129,7 +136,7 @@ def chromium_on_page(playwright, url: str, clock: StepClock, skip: int, extra: S
     render's width is the still resolution)."""
     browser = launch_chromium(playwright)
     try:
-        open_page(browser, url).get_by_text(f"Render: RGB, {still_resolution(extra)} x").wait_for(timeout=3600000)
+        open_page(browser, url).get_by_text(f"Render: RGB, {viewer_setting(extra, 'still_resolution')} x").wait_for(timeout=3600000)
         if len(clock.samples) >= skip:
             raise RuntimeError(f"the first render arrived after step {len(clock.samples)}: raise --skip")
         yield
@@ -284,12 +291,9 @@ def change(viewer: float, plain: float) -> float:
 
 def refresh_note(extra: Sequence[str]) -> str:
     """What renders of an unchanged view cost on average, by the viewer's design."""
-    from cpast_studio.configs.base_config import ViewerConfig
     from cpast_studio.viewer.render_thread import CHUNK_SHARE_OF_STEP
 
-    flags = [str(flag) for flag in extra]
-    flag = "--viewer.refresh-fraction"
-    fraction = float(flags[flags.index(flag) + 1]) if flag in flags else ViewerConfig().refresh_fraction
+    fraction = viewer_setting(extra, "refresh_fraction")
     slowdown = CHUNK_SHARE_OF_STEP / (1 + CHUNK_SHARE_OF_STEP)  # a chunk of half a step after each step
     return (
         f"Renders of the unchanged view (the model trained on) take at most {fraction:.0%} of the time "
