@@ -1,4 +1,4 @@
-"""A training step queues its work without waiting on the device: one read back, at its end."""
+"""A training step queues its work without waiting on the device: one read back, after backward."""
 
 import cv2  # noqa: F401  (before anything imports pycolmap)
 
