@@ -1,6 +1,6 @@
 """The model rendered from each browser's camera, in a background thread: small while the camera
-moves, refined when it stops, again as the model trains on (within a time budget; at once when
-training pauses)."""
+moves, refined in steps when it stops, again as the model trains on (within a time budget; at
+once when training pauses)."""
 
 from __future__ import annotations
 
@@ -59,13 +59,20 @@ def wanted_render(
     client: ClientState, settings: RenderSettings, step: int, now: float, moving_resolution: int, may_refresh: bool
 ) -> Optional[RenderKey]:
     """The render a browser needs now, or None: a new view, new settings or a stopped camera
-    always render; a newer model (`step`: steps trained) only when `may_refresh`."""
+    always render; a newer model (`step`: steps trained) only when `may_refresh`. A stopped
+    camera's picture doubles in size from the moving one's up to the still resolution: each
+    step costs a quarter of the next, and a CPU shows a sharper picture well before the last."""
     if client.view is None:
         return None
-    moving = now - client.moved_at < STILL_AFTER_S
-    side = min(moving_resolution, settings.resolution) if moving else settings.resolution
-    wanted = RenderKey(client.view, settings, side, step)
     shown = client.shown
+    refining = shown is not None and (shown.view, shown.settings) == (client.view, settings)
+    if now - client.moved_at < STILL_AFTER_S:  # moving
+        side = min(moving_resolution, settings.resolution)
+    elif refining and shown.longest_side < settings.resolution:
+        side = min(settings.resolution, 2 * shown.longest_side)
+    else:
+        side = settings.resolution
+    wanted = RenderKey(client.view, settings, side, step)
     if shown is None or (shown.view, shown.settings, shown.longest_side) != (wanted.view, wanted.settings, wanted.longest_side):
         return wanted
     return wanted if shown.step != step and may_refresh else None

@@ -83,7 +83,12 @@ def test_a_moving_camera_renders_small_and_a_stopped_one_refined():
     assert wanted_render(client, settings, step=5, now=100.1, moving_resolution=64, may_refresh=False).longest_side == 64
     client.shown = wanted_render(client, settings, step=5, now=100.1, moving_resolution=64, may_refresh=False)
     assert wanted_render(client, settings, step=5, now=100.2, moving_resolution=64, may_refresh=False) is None  # still moving, shown
-    assert wanted_render(client, settings, step=5, now=101.0, moving_resolution=64, may_refresh=False).longest_side == 256
+    for side in (128, 256):  # stopped: the picture doubles up to the still resolution
+        client.shown = wanted_render(client, settings, step=5, now=101.0, moving_resolution=64, may_refresh=False)
+        assert client.shown.longest_side == side
+    assert wanted_render(client, settings, step=5, now=101.0, moving_resolution=64, may_refresh=False) is None
+    depth = RenderSettings(mode="Depth", resolution=256)  # new settings on a stopped camera: at once
+    assert wanted_render(client, depth, step=5, now=101.0, moving_resolution=64, may_refresh=False).longest_side == 256
 
 
 def test_an_idle_browser_renders_nothing_until_the_model_may_be_refreshed():
