@@ -54,15 +54,13 @@ def sdf_dtype(trainer) -> torch.dtype:
     """The SDF's dtype under the trainer's autocast."""
     model = trainer.pipeline.model
     positions = torch.zeros(8, 3, device=trainer.device)
-    with torch.autocast(trainer.device.type, enabled=trainer.config.mixed_precision and trainer.device.type == "cuda"):
+    with torch.autocast(trainer.device.type, enabled=trainer.uses_mixed_precision):
         return model.field.sdf(positions).dtype
 
 
 def check(method: str, mixed_precision: bool, steps: int, work_dir: Path, quick: bool) -> dict:
     rays = 64 if quick else 0  # 0: the method's own (2048 for cpast, as the paper)
-    trainer = build_trainer(method, work_dir / f"{method}-{int(mixed_precision)}", rays, quick, max_steps=steps + 10)
-    trainer.config.mixed_precision = mixed_precision
-    trainer.grad_scaler = torch.amp.GradScaler("cuda", enabled=mixed_precision and trainer.device.type == "cuda")
+    trainer = build_trainer(method, work_dir / f"{method}-{int(mixed_precision)}", rays, quick, steps + 10, mixed_precision)
     for step in range(3):  # warm-up: allocations, kernel selection
         trainer.train_iteration(step)
     with HostReads() as reads:

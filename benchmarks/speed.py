@@ -52,7 +52,7 @@ def machine() -> dict:
             "python": platform.python_version(), "load_average": list(os.getloadavg())}
 
 
-def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: int = 0):
+def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: int = 0, mixed_precision: bool = False):
     """The method's trainer on the demo scene, set up in this process, writing under output."""
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import prepare_config
@@ -61,6 +61,7 @@ def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: 
     config.data, config.output_dir, config.timestamp, config.vis = DEMO, output, method, "none"
     config.machine.device_type = "auto"
     config.max_num_iterations = max_steps or config.max_num_iterations
+    config.mixed_precision = mixed_precision
     if rays:
         config.pipeline.datamanager.train_num_rays_per_batch = rays
     if quick:

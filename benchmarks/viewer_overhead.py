@@ -13,8 +13,8 @@ draws the page with software WebGL on the same cores, which a browser on another
 not do; the table gives Chromium's CPU time per training step. --client websocket: a bare viser
 client, as a browser on another machine: it takes the scene and every update and sends one camera
 (the first photo's view), which the viewer renders, then renders again as the model trains
-(within --viewer.refresh-fraction of the time); the table counts the renders it received while
-timed. The table gives each repeat and the median. Writes
+(within --viewer.refresh-fraction of the time); the table lists the renders it received up to
+the end of the timed steps. The table gives each repeat and the median. Writes
 benchmarks/results/viewer_overhead_<client>.md.
 
 On a machine that other programs share, run it with OMP_WAIT_POLICY=PASSIVE: spinning OpenMP
@@ -113,6 +113,11 @@ class StepClock:
         return count / (ended - began), (run_ended - run_began) / count, (client_ended - client_began) / count
 
 
+def metrics_file(output: Path, vis: str) -> Path:
+    """The metrics.jsonl of the run that train_command(output, vis, ...) starts."""
+    return output / "bench" / "neus-w-fast" / vis / "metrics.jsonl"
+
+
 def train_command(output: Path, vis: str, data: Path, extra: Sequence[str]) -> List:
     return [
         Path(sys.executable).parent / "ns-train", "neus-w-fast", "--data", data, "--output-dir", output,
@@ -156,12 +161,12 @@ def first_photo_camera(data: Path, width: int = 800) -> dict:
     dataparser = copy.deepcopy(discover_methods()["neus-w-fast"].config.pipeline.datamanager.dataparser)
     dataparser.data = data
     view = photo_view(dataparser.setup().get_dataparser_outputs("train").cameras, 0)
-    pose = view.camera_to_world()
+    look_at, up = view.look_at_and_up(1.0)
     floats = lambda values: [float(value) for value in values]  # noqa: E731  (msgpack takes no numpy scalars)
     return {
         "type": "ViewerCameraMessage", "wxyz": floats(view.wxyz), "position": floats(view.position), "fov": view.fov,
         "near": 0.01, "far": 1000.0, "image_width": width, "image_height": round(width / view.aspect),
-        "look_at": floats(pose[:, 3] + pose[:, 2]), "up_direction": floats(-pose[:, 1]),
+        "look_at": floats(look_at), "up_direction": floats(up),
     }
 
 
@@ -180,7 +185,7 @@ def render_reports(frame: bytes) -> List[str]:
 
 
 @contextlib.contextmanager
-def websocket_client(url: str, camera: dict) -> Iterator[List[float]]:
+def websocket_client(url: str, camera: dict) -> Iterator[List[Tuple[float, str]]]:
     """A bare viser client, as a browser elsewhere: it takes the scene and every update and sends
     one camera. Yields the renders' reports as they arrive: (time.monotonic(), "Render: ...")."""
     import asyncio
@@ -227,10 +232,10 @@ def with_viewer(playwright, client: str, output: Path, data: Path, skip: int, st
     process, url = start_serving(train_command(output, "viewer", data, extra), cwd=REPO)
     try:
         if client == "chromium":
-            clock = StepClock(output / "bench" / "neus-w-fast" / "viewer" / "metrics.jsonl", process.pid, chromium_cpu_seconds)
+            clock = StepClock(metrics_file(output, "viewer"), process.pid, chromium_cpu_seconds)
             with chromium_on_page(playwright, url, clock, skip, extra):
                 return (*clock.rates(skip, steps), [])  # renders: not followed in the page
-        clock = StepClock(output / "bench" / "neus-w-fast" / "viewer" / "metrics.jsonl", process.pid)
+        clock = StepClock(metrics_file(output, "viewer"), process.pid)
         with websocket_client(url, first_photo_camera(data)) as renders:
             rates = clock.rates(skip, steps)
             began, ended = clock.samples[skip][0], clock.samples[skip + steps][0]
@@ -243,7 +248,7 @@ def without_viewer(output: Path, data: Path, skip: int, steps: int, extra: Seque
     command = train_command(output, "none", data, extra)
     process = subprocess.Popen([*map(str, command)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        return (*StepClock(output / "bench" / "neus-w-fast" / "none" / "metrics.jsonl", process.pid).rates(skip, steps), [])
+        return (*StepClock(metrics_file(output, "none"), process.pid).rates(skip, steps), [])
     finally:
         process.kill()
 

@@ -67,8 +67,7 @@ class Trainer:
         self.optimizers = Optimizers(self.config.optimizers, self.pipeline.get_param_groups())
         attributes = TrainingCallbackAttributes(optimizers=self.optimizers, pipeline=self.pipeline)
         self.callbacks = self.pipeline.get_training_callbacks(attributes)
-        use_scaler = self.config.mixed_precision and self.device.type == "cuda"
-        self.grad_scaler = torch.amp.GradScaler("cuda", enabled=use_scaler)
+        self.grad_scaler = torch.amp.GradScaler("cuda", enabled=self.uses_mixed_precision)
         if checkpoint is not None:
             self._resume_from(checkpoint_file, checkpoint)
         self.viewer = None
@@ -113,6 +112,11 @@ class Trainer:
         }
         return save_checkpoint(self.checkpoint_dir, step, payload, self.config.save_only_latest_checkpoint)
 
+    @property
+    def uses_mixed_precision(self) -> bool:
+        """Autocast and a GradScaler: asked for, and on CUDA (float16 autocast is a CUDA matter)."""
+        return self.config.mixed_precision and self.device.type == "cuda"
+
     def train_iteration(self, step: int) -> Optional[Dict[str, float]]:
         """One optimizer step; None (and no update at all) when the loss is NaN or infinite.
         It reads from the device once, after backward: the losses, for that decision and the log
@@ -120,8 +124,7 @@ class Trainer:
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
         self.optimizers.zero_grad_all()
-        autocast = self.config.mixed_precision and self.device.type == "cuda"
-        with torch.autocast(device_type=self.device.type, enabled=autocast):
+        with torch.autocast(device_type=self.device.type, enabled=self.uses_mixed_precision):
             _, losses, metrics = self.pipeline.get_train_loss_dict(step)
             total_loss = sum(losses.values())
         self.grad_scaler.scale(total_loss).backward()

@@ -70,11 +70,10 @@ def set_start_view(server, cameras: Cameras) -> None:
 def move_to_view(client, view: ViewState) -> None:
     """Put a browser's camera where `view` is: same center, orientation and field of view; it
     then orbits around the point as far ahead as the scene center is."""
-    pose = view.camera_to_world()
-    position, forward, up = pose[:, 3], pose[:, 2], -pose[:, 1]
-    distance = max(float(np.linalg.norm(position)), 1e-3)
+    position = np.array(view.position)
+    look_at, up = view.look_at_and_up(max(float(np.linalg.norm(position)), 1e-3))
     with client.atomic():
         client.camera.position = position
-        client.camera.look_at = position + distance * forward
+        client.camera.look_at = look_at
         client.camera.up_direction = up
         client.camera.fov = view.fov

@@ -43,6 +43,11 @@ class ViewState:
     def camera_to_world(self) -> np.ndarray:  # [3, 4]
         return np.concatenate([wxyz_to_rotation_matrix(np.array(self.wxyz)), np.array(self.position)[:, None]], axis=1)
 
+    def look_at_and_up(self, distance: float) -> Tuple[np.ndarray, np.ndarray]:  # [3], [3]
+        """A browser camera's look-at point `distance` ahead of this view and its up direction."""
+        pose = self.camera_to_world()
+        return pose[:, 3] + distance * pose[:, 2], -pose[:, 1]  # OpenCV: z forward, y down
+
 
 def image_size(aspect: float, longest_side: int) -> Tuple[int, int]:
     """(width, height) of a picture of the canvas' aspect whose longest side is `longest_side`."""
