@@ -3,7 +3,8 @@ configuration) and `cpast-fast`, with and without mixed precision, on the demo s
 
 - host-device syncs per training step, counted by CUDA itself (torch.cuda.set_sync_debug_mode)
   and by cpast_studio.utils.host_reads.HostReads (which also names the line). The step should
-  sync once (its one read of the losses) and once more with mixed precision (GradScaler);
+  not sync at all, with or without mixed precision (the trainer reads the losses at logged
+  steps only, outside `train_iteration`);
 - seconds per iteration, rays/s and peak GPU memory;
 - that the SDF stays float32 under autocast.
 

@@ -118,9 +118,9 @@ def broadcast_parameters(module: torch.nn.Module) -> None:
         dist.broadcast(tensor.data, src=0)
 
 
-def average_gradients(parameters: Iterable[torch.nn.Parameter], loss: torch.Tensor) -> Tuple[bool, float]:
-    """Average the gradients over all replicas in place. Returns whether every replica's loss
-    and gradients were finite (the same answer on all of them) and the mean loss."""
+def average_gradients(parameters: Iterable[torch.nn.Parameter], loss: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Average the gradients over all replicas in place. Returns, as device scalars, 1.0 when any
+    replica's loss or gradients were not finite (the same answer on all of them) and the mean loss."""
     parameters = [p for p in parameters if p.requires_grad]
     grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in parameters]
     flat = torch.cat([g.reshape(-1).float() for g in grads] + [loss.detach().reshape(1).float()])  # [num_values + 1]
@@ -131,7 +131,7 @@ def average_gradients(parameters: Iterable[torch.nn.Parameter], loss: torch.Tens
         count = grad.numel()
         parameter.grad = flat[offset : offset + count].view_as(grad).to(grad.dtype)
         offset += count
-    return bool(torch.isfinite(flat).all()), float(flat[-1])
+    return (~torch.isfinite(flat).all()).float(), flat[-1]
 
 
 def replica_checksums(module: torch.nn.Module) -> list:

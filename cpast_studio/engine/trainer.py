@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import random
 import sys
 import time
@@ -18,6 +17,7 @@ from cpast_studio.engine import distributed
 from cpast_studio.engine.callbacks import TrainingCallbackAttributes, TrainingCallbackLocation
 from cpast_studio.engine.checkpoints import find_checkpoint, load_checkpoint, save_checkpoint
 from cpast_studio.engine.optimizers import Optimizers
+from cpast_studio.engine.skipped_steps import SkippedSteps
 from cpast_studio.engine.trainer_config import TrainerConfig
 from cpast_studio.utils.config_io import save_config
 from cpast_studio.utils.errors import CpastUserError
@@ -117,35 +117,32 @@ class Trainer:
         """Autocast and a GradScaler: asked for, and on CUDA (float16 autocast is a CUDA matter)."""
         return self.config.mixed_precision and self.device.type == "cuda"
 
-    def train_iteration(self, step: int) -> Optional[Dict[str, float]]:
-        """One optimizer step; None (and no update at all) when the loss is NaN or infinite.
-        It reads from the device once, after backward: the losses, for that decision and the log
-        (`read_scalars`). With mixed precision, torch's GradScaler reads once more."""
+    def train_iteration(self, step: int) -> Dict[str, torch.Tensor]:
+        """One optimizer step, queued without reading anything back from the device. Returns the
+        losses and metrics as device scalars, and "skipped": 1.0 when the loss was NaN or
+        infinite; then no weight changed (the optimizers skip the update on the device)."""
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
         self.optimizers.zero_grad_all()
         with torch.autocast(device_type=self.device.type, enabled=self.uses_mixed_precision):
             _, losses, metrics = self.pipeline.get_train_loss_dict(step)
             total_loss = sum(losses.values())
+        finite = torch.isfinite(total_loss.detach())
+        skipped = (~finite).float()
+        if self.grad_scaler.is_enabled():
+            # the scaler skips a step on non-finite gradients: a NaN loss must give them
+            total_loss = total_loss * torch.where(finite, 1.0, float("nan"))
         self.grad_scaler.scale(total_loss).backward()
-        names = [*losses, *metrics]
-        total, *scalars = read_scalars([total_loss, *losses.values(), *metrics.values()])
-        if self.world_size == 1 and not math.isfinite(total):
-            return None  # the gradients are not applied; the next step's zero_grad drops them
-        logged_loss = total
-        if self.world_size > 1:
-            all_finite, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
-            if not all_finite:
-                return None  # a NaN on any replica: all of them skip the step together
-        self.optimizers.optimizer_step_all(self.grad_scaler if self.grad_scaler.is_enabled() else None)
+        logged_loss = total_loss.detach()
+        if self.world_size > 1:  # a NaN on any replica: all of them skip the step together
+            skipped, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
+        self.optimizers.optimizer_step_all(skipped, self.grad_scaler if self.grad_scaler.is_enabled() else None)
         if self.grad_scaler.is_enabled():
             self.grad_scaler.update()
         self.optimizers.scheduler_step_all()
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.AFTER_TRAIN_ITERATION)
-        values = dict(zip(names, scalars))
-        values["loss"] = logged_loss  # over all replicas' rays
-        return values
+        return {**losses, **metrics, "loss": logged_loss, "skipped": skipped}  # "loss": over all replicas' rays
 
     def train(self) -> None:
         config = self.config
@@ -153,33 +150,35 @@ class Trainer:
         rays_per_step = config.pipeline.datamanager.train_num_rays_per_batch * self.world_size
         bar = progress_bar(steps, "Training", unit="step", initial=self.start_step, total=config.max_num_iterations)
         started = time.perf_counter()
-        completed = self.start_step - 1  # the last step whose update finished
-        bad_steps = 0  # NaN or infinite losses in a row
+        skipped_steps = SkippedSteps(self.device)
+        values: Dict[str, float] = {}  # the losses of the latest step read
+        completed = self.start_step - 1  # the last step whose update was queued
         try:
             for step in bar:
                 with self.viewer.training_step() if self.viewer is not None else contextlib.nullcontext():
-                    values = self.train_iteration(step)
-                if values is None:
-                    bad_steps += 1
-                    self._check_divergence(step, bad_steps)
-                    continue
-                bad_steps = 0
+                    step_values = self.train_iteration(step)
+                skipped_steps.add(step_values.pop("skipped"))
                 completed = step
                 elapsed = time.perf_counter() - started
                 rays_per_second = rays_per_step * (step + 1 - self.start_step) / max(elapsed, 1e-9)
-                bar.set_postfix(loss=f"{values['loss']:.4f}", rays_s=f"{rays_per_second:,.0f}")
+                logs = step % config.steps_per_log == 0 or step == config.max_num_iterations - 1
+                saves = step > self.start_step and step % config.steps_per_save == 0
+                read = self._read_step(step, step_values, skipped_steps) if logs or saves else None
+                if read is not None:  # read, and this step updated the weights
+                    values = read
+                    bar.set_postfix(loss=f"{values['loss']:.4f}", rays_s=f"{rays_per_second:,.0f}")
+                    if logs:
+                        self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
+                    if saves:
+                        self._check_replicas_in_sync(step)
+                        self.save_checkpoint(step)
                 if self.viewer is not None:
                     self.viewer.update(step, config.max_num_iterations, values, rays_per_second)
-                if step % config.steps_per_log == 0 or step == config.max_num_iterations - 1:
-                    self._log(step, {**values, "rays_per_second": rays_per_second, **self.optimizers.learning_rates()})
                 with self.viewer.exclusive_model() if self.viewer is not None else contextlib.nullcontext():
                     self._maybe_evaluate(step)  # switches the model to eval mode: not while the viewer renders
-                if step > self.start_step and step % config.steps_per_save == 0:
-                    self._check_replicas_in_sync(step)
-                    self.save_checkpoint(step)
         except KeyboardInterrupt:
             bar.close()
-            if completed >= self.start_step:
+            if completed >= self.start_step:  # a skipped step changed no weight: they are the last good ones
                 print(f"Interrupted: saved {self.save_checkpoint(completed)}")
             raise
         finally:
@@ -192,15 +191,21 @@ class Trainer:
         if self.is_main:
             self._export_mesh()
 
-    def _check_divergence(self, step: int, bad_steps: int) -> None:
-        """Skip a step with a NaN or infinite loss; stop when it keeps happening, without saving
-        (the last checkpoint on disk is the last good state)."""
-        print(f"warning: step {step}: NaN or infinite loss, step skipped", file=sys.stderr)
-        if bad_steps >= self.config.max_bad_steps:
+    def _read_step(self, step: int, step_values: Dict[str, torch.Tensor], skipped_steps: SkippedSteps) -> Optional[Dict[str, float]]:
+        """The one read from the device in a logged step: its losses and the skipped-step counts.
+        Warns of skipped steps and stops when they keep coming, without saving (the checkpoint on
+        disk is the last good state). None when this step itself was skipped."""
+        names = list(step_values)
+        numbers = read_scalars([*step_values.values(), *skipped_steps.tensors()])
+        counts = skipped_steps.read_done(numbers[len(names):])
+        if counts.since_read:
+            print(f"warning: up to step {step}: {counts.since_read} step(s) with a NaN or infinite loss skipped", file=sys.stderr)
+        if counts.longest_run >= self.config.max_bad_steps:
             raise CpastUserError(
-                f"training diverged: NaN or infinite loss {bad_steps} steps in a row (up to step {step}); "
+                f"training diverged: NaN or infinite loss {counts.longest_run} steps in a row (up to step {step}); "
                 f"the last good checkpoint is kept in {self.checkpoint_dir}"
             )
+        return None if counts.in_a_row else dict(zip(names, numbers))
 
     def _check_replicas_in_sync(self, step: int) -> None:
         """With several processes: all hold the same weights (logged, and checked)."""

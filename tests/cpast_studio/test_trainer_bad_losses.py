@@ -47,13 +47,19 @@ def parameters(trainer):
     return {name: value.detach().clone() for name, value in trainer.pipeline.named_parameters()}
 
 
+def adam_steps(trainer):
+    return [float(state["step"]) for optimizer in trainer.optimizers.optimizers.values() for state in optimizer.state.values()]
+
+
 def test_a_nan_loss_skips_the_step_without_touching_the_weights(tmp_path):
     trainer = tiny_trainer(tmp_path, steps=4)
     poison_losses(trainer, bad_steps={1})
-    before = parameters(trainer)
-    assert trainer.train_iteration(1) is None
+    trainer.train_iteration(0)
+    before, steps_before = parameters(trainer), adam_steps(trainer)
+    assert trainer.train_iteration(1)["skipped"].item() == 1.0
     after = parameters(trainer)
     assert all(torch.equal(before[name], after[name]) for name in before)
+    assert adam_steps(trainer) == steps_before == [1.0] * len(steps_before)  # Adam's bias correction does not count it
     trainer.train()
     logged = [json.loads(line)["step"] for line in (trainer.base_dir / "metrics.jsonl").read_text().splitlines()]
     assert logged == [0, 2, 3]
@@ -68,3 +74,19 @@ def test_repeated_nan_losses_stop_training_and_keep_the_last_good_checkpoint(tmp
     assert checkpoints == ["step-000000004.ckpt"]
     payload = torch.load(trainer.checkpoint_dir / checkpoints[0], weights_only=False)
     assert all(torch.isfinite(value).all() for value in payload["pipeline"].values() if value.is_floating_point())
+
+
+def test_a_run_of_nan_losses_between_two_reads_still_stops_training(tmp_path):
+    trainer = tiny_trainer(tmp_path, steps=20, max_bad_steps=3, steps_per_log=5, steps_per_save=100)
+    poison_losses(trainer, bad_steps={6, 7, 8})  # healthy again at step 9; the next read is at step 10
+    with pytest.raises(CpastUserError, match="3 steps in a row \\(up to step 10\\)"):
+        trainer.train()
+
+
+def test_a_shorter_run_of_nan_losses_is_reported_and_training_goes_on(tmp_path, capsys):
+    trainer = tiny_trainer(tmp_path, steps=12, max_bad_steps=3, steps_per_log=5, steps_per_save=100)
+    poison_losses(trainer, bad_steps={6, 7})
+    trainer.train()
+    assert "up to step 10: 2 step(s) with a NaN or infinite loss skipped" in capsys.readouterr().err
+    logged = [json.loads(line)["step"] for line in (trainer.base_dir / "metrics.jsonl").read_text().splitlines()]
+    assert logged == [0, 5, 10, 11]
