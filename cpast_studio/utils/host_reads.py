@@ -29,14 +29,10 @@ def _indexes_with_a_mask(name: str, args) -> bool:  # tensor[bool_mask] finds th
 # nothing); `.to("cpu")` is left out: on a CPU run it cannot be told from moving a batch to the device
 COPYING_METHODS = frozenset({"tolist", "numpy", "cpu"})
 
-# torch's Adam (not fused, not capturable) keeps its step counts on the CPU and reads them
-# there: no wait on the device
-HOST_SIDE_CODE = ("torch/optim/",)
-
 
 class HostReads:
     """Counts host reads of tensor values in its `with` block, by the line of our code that made
-    them (reads made inside HOST_SIDE_CODE are not counted).
+    them.
 
         with HostReads() as reads:
             step()
@@ -58,9 +54,7 @@ class HostReads:
             mode.__exit__(*exc_info)
 
     def count(self, name: str) -> None:
-        stack = traceback.extract_stack()[:-1]
-        if not any(part in frame.filename for frame in stack for part in HOST_SIDE_CODE):
-            self.places[(name, self._caller(stack))] += 1
+        self.places[(name, self._caller(traceback.extract_stack()[:-1]))] += 1
 
     def _caller(self, stack) -> str:
         ours = [frame for frame in stack if self.package_root in frame.filename and frame.filename != __file__]
