@@ -3,6 +3,7 @@
 
     python benchmarks/ablation.py                       # demo scene + chapel, both regimes
     python benchmarks/ablation.py --scenes theater --steps 300
+    python benchmarks/ablation.py --settings "+ Dense geo" --keep-other-rows   # redo some rows
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
 (`cpast-fast` is the last row; the geometry losses use its lambda), extracts its mesh, and
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -65,7 +67,9 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     config.data, config.output_dir, config.timestamp = data, output, "run"
     config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 256
     config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss
-    config.pipeline.model.geometry_loss_mult = discover_methods()["cpast-fast"].config.pipeline.model.geometry_loss_mult  # its lambda
+    cpast_fast_model = discover_methods()["cpast-fast"].config.pipeline.model
+    config.pipeline.model.geometry_loss_mult = cpast_fast_model.geometry_loss_mult  # its lambda
+    config.pipeline.model.geometry_loss_points_from = cpast_fast_model.geometry_loss_points_from  # and its draw
     if color_loss == "luminance":  # the color appearance embedding loss, as cpast-fast has it
         with_color_appearance_loss(config)
     config.pipeline.datamanager.dataparser.train_image_names = train_names
@@ -123,8 +127,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="training steps of every setting (the same budget for all; cpast-fast alone defaults to 1200)")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_ablation"))
+    parser.add_argument("--keep-other-rows", action="store_true",
+                        help="rerun only --settings and keep the other rows of results/ablation.json (same --steps and --work-dir)")
     args = parser.parse_args()
 
+    kept = earlier_rows(args.steps, args.settings) if args.keep_other_rows else []
     rows = []
     for scene_name in args.scenes:
         scene_dir = scene_folder(scene_name, args.work_dir / "scenes")
@@ -133,22 +140,43 @@ def main() -> None:
         for regime in args.regimes:
             names = ten_view_subset(scene) if regime == "10" else []
             runs = {}
-            for setting in args.settings:
+            for setting in SETTINGS:
+                run_dir = run_folder(args.work_dir, scene_name, regime, setting) / scene_dir.name / "neus-w-fast" / "run"
+                if setting not in args.settings:
+                    if any(row["scene"] == scene_name and row["views"] == regime and row["setting"] == setting for row in kept):
+                        runs[setting] = run_dir  # kept: its mesh is still in the work dir
+                    continue
                 started = time.perf_counter()
-                output = args.work_dir / "runs" / scene_name / regime / setting.replace(" ", "_").replace("+", "plus")
-                run_dir = train_setting(scene_dir, output, *SETTINGS[setting], args.steps, names)
-                runs[setting] = run_dir
-                metrics = evaluate(run_dir, gt, scene["building_width"])
+                runs[setting] = train_setting(scene_dir, run_folder(args.work_dir, scene_name, regime, setting), *SETTINGS[setting], args.steps, names)
+                metrics = evaluate(runs[setting], gt, scene["building_width"])
                 rows.append({"scene": scene_name, "views": regime, "setting": setting, "metrics": metrics, "minutes": (time.perf_counter() - started) / 60})
-                write_results(rows, args.steps)  # after every run: a long benchmark keeps what it has
+                write_results(in_table_order(kept + rows), args.steps)  # after every run: a long benchmark keeps what it has
             mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
-    print(table(rows))
+    print(table(in_table_order(kept + rows)))
+
+
+def run_folder(work_dir: Path, scene_name: str, regime: str, setting: str) -> Path:
+    return work_dir / "runs" / scene_name / regime / setting.replace(" ", "_").replace("+", "plus")
+
+
+def earlier_rows(steps: int, rerun: list) -> list:
+    """The rows of the last results that this run does not redo (they must have the same budget)."""
+    earlier = json.loads((RESULTS / "ablation.json").read_text())
+    if earlier["steps"] != steps:
+        raise SystemExit(f"{RESULTS / 'ablation.json'}: its rows trained {earlier['steps']} steps, not --steps {steps}")
+    return [row for row in earlier["rows"] if row["setting"] not in rerun]
+
+
+def in_table_order(rows: list) -> list:
+    scenes = list(dict.fromkeys(row["scene"] for row in rows))
+    order = {setting: index for index, setting in enumerate(SETTINGS)}
+    return sorted(rows, key=lambda row: (scenes.index(row["scene"]), ["10", "all"].index(row["views"]), order[row["setting"]]))
 
 
 def write_results(rows: list, steps: int) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "ablation.json").write_text(json.dumps({"steps": steps, "rows": rows}, indent=1))
-    command = " ".join(["python benchmarks/ablation.py"] + sys.argv[1:])
+    command = shlex.join(["python", "benchmarks/ablation.py", *sys.argv[1:]])
     note = (f"Run: `{command}`, load average {os.getloadavg()[0]:.1f} at the end. Color columns: mean L1 chromaticity error on "
             "the colored part of the ground truth, the same for a gray copy of the prediction, and their ratio.\n\n"
             f"neus-w-fast, {steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n")

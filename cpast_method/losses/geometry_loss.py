@@ -1,5 +1,5 @@
 """The paper's geometry loss (eq. 3): lambda * mean |SDF(x)| over the points of a point cloud
-visible from one image of the batch.
+visible from one image of the batch (or from the images of the batch's rays).
 
 Interface (any SDF method can use it): an SDF query `sdf_fn(positions [n, 3]) -> [n, 1]`, the
 image index of each ray in the batch `[num_rays]`, and a VisiblePointCloud (COLMAP's dense
@@ -9,7 +9,7 @@ fused.ply + .vis, or the sparse points and their tracks) -> a scalar loss.
 from __future__ import annotations
 
 import math
-from typing import Callable, Tuple
+from typing import Callable, Literal, Tuple
 
 import torch
 from torch import Tensor, nn
@@ -18,11 +18,14 @@ from cpast_studio.data.point_cloud import VisiblePointCloud
 
 
 class PointCloudSDFLoss(nn.Module):
-    """Pulls the zero level set onto the points seen by a random image of the batch. The points
-    and their visibility are buffers (they move with the model), and the draw happens on the
-    model's device without reading anything back to the host: a CUDA step never waits on it."""
+    """Pulls the zero level set onto the points seen by a random image of the batch (the paper),
+    or, with `points_from="batch"`, by the images of the batch's rays: each draw takes a random
+    ray and a point its image sees. The points and their visibility are buffers (they move with
+    the model), and the draw happens on the model's device without reading anything back to the
+    host: a CUDA step never waits on it."""
 
-    def __init__(self, points: VisiblePointCloud, weight: float = 0.1, num_points: int = 4096, learnable_weight: bool = False):
+    def __init__(self, points: VisiblePointCloud, weight: float = 0.1, num_points: int = 4096, learnable_weight: bool = False,
+                 points_from: Literal["one-image", "batch"] = "one-image"):
         super().__init__()
         self.points = points  # the cloud it draws from (the buffers below are its tensors)
         # not persistent: checkpoints hold weights, the points come from the workspace
@@ -30,6 +33,7 @@ class PointCloudSDFLoss(nn.Module):
         self.register_buffer("offsets", points.offsets, persistent=False)  # [num_images + 1]
         self.register_buffer("point_indices", points.point_indices, persistent=False)  # [num_observations]
         self.num_points = num_points
+        self.points_from = points_from
         self.learnable_weight = learnable_weight
         if learnable_weight:
             # Homoscedastic uncertainty weighting (Kendall et al. 2018): the loss is
@@ -44,25 +48,29 @@ class PointCloudSDFLoss(nn.Module):
             return 0.5 * torch.exp(-2.0 * self.log_sigma)
         return torch.tensor(self.weight)
 
-    def sample_points(self, image_indices: Tensor) -> Tuple[Tensor, Tensor]:  # [num_rays] -> [num_points, 3], []
-        """num_points draws, with replacement, from the points visible from one random image of
-        the batch, and whether that image sees any point (if not, the draws mean nothing)."""
+    def sample_points(self, image_indices: Tensor) -> Tuple[Tensor, Tensor]:  # [num_rays] -> [num_points, 3], [num_points]
+        """num_points draws, with replacement, of points visible from one random image of the
+        batch (or from each draw's random ray's image), and whether each draw's image sees any
+        point (if not, that draw means nothing)."""
         device = self.positions.device
-        # [1]-shaped indices throughout: indexing with a 0-d tensor reads its value on the host
-        image = image_indices.to(device)[torch.randint(len(image_indices), (1,), device=device)]
-        first, end = self.offsets[image], self.offsets[image + 1]  # [1], [1]
+        # [1]-shaped indices, not 0-d: indexing with a 0-d tensor reads its value on the host
+        num_images_drawn = 1 if self.points_from == "one-image" else self.num_points
+        images = image_indices.to(device)[torch.randint(len(image_indices), (num_images_drawn,), device=device)]
+        first, end = self.offsets[images], self.offsets[images + 1]  # [1] or [num_points]
         # float64: exact enough for any count of points an image sees
         draws = first + (torch.rand(self.num_points, device=device, dtype=torch.float64) * (end - first)).long()
         draws = torch.minimum(draws, (end - 1).clamp(min=0))  # in range even for an image that sees nothing
-        return self.positions[self.point_indices[draws]], (end > first).squeeze(0)
+        return self.positions[self.point_indices[draws]], (end > first).expand(self.num_points)
 
     def forward(self, sdf_fn: Callable[[Tensor], Tensor], image_indices: Tensor) -> Tensor:
         if self.point_indices.numel() == 0:
             return torch.zeros((), device=image_indices.device)
-        positions, sees_points = self.sample_points(image_indices)
-        mean_abs_sdf = sdf_fn(positions).abs().mean()
+        positions, valid = self.sample_points(image_indices)
+        valid = valid.float()  # [num_points]
+        num_valid = valid.sum()
+        mean_abs_sdf = (sdf_fn(positions).abs().squeeze(-1) * valid).sum() / num_valid.clamp(min=1.0)
         if self.learnable_weight:
             loss = 0.5 * torch.exp(-2.0 * self.log_sigma) * mean_abs_sdf + self.log_sigma
         else:
             loss = self.weight * mean_abs_sdf
-        return torch.where(sees_points, loss, torch.zeros_like(loss))
+        return torch.where(num_valid > 0, loss, torch.zeros_like(loss))  # no image of the draw sees a point: no loss

@@ -75,7 +75,8 @@ class NeuSWModel(Model):
             return None
         points = self._point_cloud(self.config.geometry_loss)
         return PointCloudSDFLoss(
-            points, self.config.geometry_loss_mult, self.config.geometry_loss_num_points, self.config.geometry_loss_learnable
+            points, self.config.geometry_loss_mult, self.config.geometry_loss_num_points, self.config.geometry_loss_learnable,
+            self.config.geometry_loss_points_from,
         )
 
     def _build_occupancy_grid(self) -> Optional[OccupancyGrid]:

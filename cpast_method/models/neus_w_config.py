@@ -59,8 +59,11 @@ class NeuSWModelConfig(ModelConfig):
     geometry_loss_mult: float = 0.1
     """lambda of the geometry loss (the paper: 0.1)."""
     geometry_loss_num_points: int = 4096
-    """Draws per step from the chosen image's points (a fixed count, with replacement: the cost
+    """Points drawn per step (a fixed count, with replacement: the cost
     stays bounded and the step reads nothing back from the device)."""
+    geometry_loss_points_from: Literal["one-image", "batch"] = "one-image"
+    """Where the geometry loss draws its points: from one random image of the batch (the paper),
+    or for each draw from a random ray's image (the whole scene is pulled at every step)."""
     geometry_loss_learnable: bool = False
     """Learn lambda (uncertainty weighting, starting at geometry-loss-mult) instead of keeping it fixed."""
     cos_anneal_end: int = 50000

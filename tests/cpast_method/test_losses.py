@@ -79,15 +79,33 @@ def test_geometry_loss_draws_only_the_chosen_images_points_and_all_of_them():
     torch.manual_seed(0)
     for image, expected in ((0, range(6)), (1, range(6, 10))):
         drawn, sees_points = loss.sample_points(torch.full((5,), image))
-        assert bool(sees_points) and drawn.shape == (400, 3)
+        assert bool(sees_points.all()) and drawn.shape == (400, 3)
         assert set((drawn[:, 0] / 3).long().tolist()) == set(expected)  # every visible point, nothing else
+
+
+def test_geometry_loss_from_the_batch_draws_the_points_of_every_image_of_the_batch():
+    cloud = VisiblePointCloud.from_lists(np.arange(30, dtype=np.float32).reshape(10, 3), np.zeros((10, 3), np.uint8), [np.arange(6), np.arange(6, 10), np.array([], np.int64)])
+    loss = PointCloudSDFLoss(cloud, num_points=400, points_from="batch")
+    torch.manual_seed(0)
+    drawn, sees_points = loss.sample_points(torch.tensor([0, 1, 1, 2]))
+    point_ids = (drawn[:, 0] / 3).long()
+    assert set(point_ids[sees_points].tolist()) == set(range(10))  # both images' points
+    assert 0.15 < (~sees_points).float().mean().item() < 0.35  # ~1 draw in 4 is from image 2, which sees nothing
+    assert set(loss.sample_points(torch.zeros(3, dtype=torch.long))[0][:, 0].div(3).long().tolist()) == set(range(6))
+
+
+def test_geometry_loss_from_the_batch_averages_over_the_draws_whose_image_sees_points():
+    cloud = VisiblePointCloud.from_lists(np.full((2, 3), 0.9 / 3**0.5, np.float32), np.zeros((2, 3), np.uint8), [np.array([0, 1]), np.array([], np.int64)])
+    loss = PointCloudSDFLoss(cloud, weight=0.1, num_points=64, points_from="batch")
+    assert loss(sphere_sdf, torch.tensor([0, 1, 1, 1])).item() == pytest.approx(0.1 * 0.4)  # |0.9 - 0.5|, image 1's draws left out
+    assert loss(sphere_sdf, torch.ones(4, dtype=torch.long)).item() == 0.0
 
 
 def test_an_image_that_sees_no_points_adds_no_geometry_loss():
     cloud = VisiblePointCloud.from_lists(np.full((2, 3), 0.9, np.float32), np.zeros((2, 3), np.uint8), [np.array([0, 1]), np.array([], np.int64)])
     for learnable in (False, True):
         loss = PointCloudSDFLoss(cloud, learnable_weight=learnable)
-        assert not bool(loss.sample_points(torch.ones(3, dtype=torch.long))[1])
+        assert not bool(loss.sample_points(torch.ones(3, dtype=torch.long))[1].any())
         assert loss(sphere_sdf, torch.ones(3, dtype=torch.long)).item() == 0.0
         assert loss(sphere_sdf, torch.zeros(3, dtype=torch.long)).item() != 0.0
 
