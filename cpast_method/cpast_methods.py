@@ -39,11 +39,10 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
     # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0).
     config.pipeline.model.geometry_loss_mult = 0.5
-    # Points of all the batch's images, not of one: on the demo (one run each, the mesh every 25
-    # steps) F1 at 1% of the width at step 225 went 24.1 -> 38.6, at 500 36.7 -> 43.5, and the
-    # dips of the one-image draw (17.1 at step 400: the building swelled by 2.7% of its width
-    # for ~75 steps while each step pulled only the part one photo sees) were gone (min 37.4).
-    config.pipeline.model.geometry_loss_points_from = "batch"
+    # The paper's draw from one image stays: drawing from all the batch's images ("batch") passed
+    # F1 31.9 at 1% of the width on the demo at step 200 instead of 500 and ended at 44.3
+    # instead of 40.0 (benchmarks/speed.py), but the dome's chromaticity error / a gray mesh's
+    # went 0.44 -> 0.60 (the quick start; one run each).
     return config
 
 

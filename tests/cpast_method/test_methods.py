@@ -34,7 +34,7 @@ def test_cpast_has_the_papers_settings():
     fast_config = discover_methods()["cpast-fast"].config
     fast = fast_config.pipeline.model
     assert (fast.geometry_loss, fast.geometry_loss_mult, fast.color_loss, fast.sdf_field.encoding) == ("dense", 0.5, "luminance", "hash")
-    assert fast.geometry_loss_points_from == "batch"
+    assert fast.geometry_loss_points_from == "one-image"
     # its longer run stretches the schedules with it
     assert (fast_config.max_num_iterations, fast.cos_anneal_end) == (1200, 300)
     assert {group["scheduler"].max_steps for group in fast_config.optimizers.values()} == {1200}
