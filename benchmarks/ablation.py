@@ -141,10 +141,9 @@ def main() -> None:
             names = ten_view_subset(scene) if regime == "10" else []
             runs = {}
             for setting in SETTINGS:
-                run_dir = run_folder(args.work_dir, scene_name, regime, setting) / scene_dir.name / "neus-w-fast" / "run"
                 if setting not in args.settings:
                     if any(row["scene"] == scene_name and row["views"] == regime and row["setting"] == setting for row in kept):
-                        runs[setting] = run_dir  # kept: its mesh is still in the work dir
+                        runs[setting] = kept_run_dir(run_folder(args.work_dir, scene_name, regime, setting), scene_dir)
                     continue
                 started = time.perf_counter()
                 runs[setting] = train_setting(scene_dir, run_folder(args.work_dir, scene_name, regime, setting), *SETTINGS[setting], args.steps, names)
@@ -157,6 +156,13 @@ def main() -> None:
 
 def run_folder(work_dir: Path, scene_name: str, regime: str, setting: str) -> Path:
     return work_dir / "runs" / scene_name / regime / setting.replace(" ", "_").replace("+", "plus")
+
+
+def kept_run_dir(output: Path, data: Path) -> Path:
+    """Where train_setting put that run (its mesh is still there)."""
+    from cpast_studio.engine.trainer_config import TrainerConfig
+
+    return TrainerConfig(method_name="neus-w-fast", data=data, output_dir=output, timestamp="run").get_base_dir()
 
 
 def earlier_rows(steps: int, rerun: list) -> list:
