@@ -11,7 +11,7 @@ masks. Written workspace:
     masks/<name>.png                    255 keep, 0 occluder (masked photos only)
     sparse/0/{cameras,images,points3D,rigs,frames}.bin   COLMAP binary model with tracks
     dense/fused.ply, dense/fused.ply.vis, dense/sparse/  COLMAP-fusion-like dense cloud
-    gt_mesh.ply                         ground-truth building + plaza, per-vertex albedo
+    gt_mesh.ply                         ground-truth building + plaza, per-vertex albedo (sRGB)
     scene.json                          metadata: world transform, building width, photo styles
 
 Everything is in one random similarity-transformed "world" frame, like a
@@ -106,7 +106,7 @@ def occluder_mask(coverage):
 
 
 def ground_truth_mesh(building, world):
-    """Concatenated watertight parts (building + plaza) in the world frame, per-vertex albedo."""
+    """Concatenated watertight parts (building + plaza) in the world frame, per-vertex albedo (sRGB)."""
     parts = [solid.to_mesh(max_edge=3.0 if solid.part == "plaza" else 0.8) for solid in building.solids]
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts])
     vertices = world.points(np.concatenate([p.vertices for p in parts]))

@@ -165,14 +165,31 @@ def test_masks(metadata):
         assert (mask == 255).mean() > 0.5
 
 
+def red_chromaticity(colors: np.ndarray) -> np.ndarray:  # 8-bit rgb [..., 3] -> r / (r + g + b) [...]
+    colors = colors.astype(np.float64)
+    return colors[..., 0] / np.maximum(colors.sum(axis=-1), 1)
+
+
 def test_ground_truth_mesh(metadata):
     mesh = trimesh.load(SCENE / "gt_mesh.ply", process=False)
-    colors = np.asarray(mesh.visual.vertex_colors)[:, :3].astype(int)
+    colors = np.asarray(mesh.visual.vertex_colors)[:, :3]
     assert len(colors) == len(mesh.vertices) > 1000
-    strongly_red = (colors[:, 0] > 150) & (colors[:, 1] < 70) & (colors[:, 2] < 70)
-    assert strongly_red.sum() > 200  # the terracotta dome
+    dome = red_chromaticity(colors) > 0.45
+    assert dome.sum() > 200  # the terracotta dome
     extent = mesh.bounds[1] - mesh.bounds[0]
     assert metadata["building_width"] < np.linalg.norm(extent) < 10 * metadata["building_width"]
+
+
+def test_ground_truth_colors_are_encoded_as_the_photos_are(metadata):
+    """The dome's hue in the mesh is the hue the color photos show (sRGB), not linear albedo's:
+    in linear RGB its red chromaticity is 0.75, in the photos about 0.55."""
+    colors = np.asarray(trimesh.load(SCENE / "gt_mesh.ply", process=False).visual.vertex_colors)[:, :3]
+    mesh_red = red_chromaticity(colors)
+    mesh_dome = np.median(mesh_red[mesh_red > 0.45])
+    for name in metadata["color_images_showing_signature"]:
+        photo = cv2.imread(str(SCENE / "images" / name))[:, :, ::-1]
+        photo_red = red_chromaticity(photo)
+        assert abs(np.median(photo_red[photo_red > 0.45]) - mesh_dome) < 0.06, name
 
 
 def test_world_frame_is_not_canonical(reconstruction, metadata):

@@ -11,6 +11,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def encode_srgb(linear):
+    """Linear RGB in [0, 1] -> sRGB-encoded RGB in [0, 1] (IEC 61966-2-1), as 8-bit colours are read."""
+    linear = np.clip(linear, 0, 1)
+    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+
+
 def cell_noise(cells):
     """Deterministic pseudo-random value in [0, 1) per integer cell; cells [num, k] -> [num]."""
     cells = np.asarray(cells, dtype=np.int64).astype(np.uint64)

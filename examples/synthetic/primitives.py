@@ -16,6 +16,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
 
+from .materials import encode_srgb
+
 _PARALLEL_EPS = 1e-12
 GRID_SPACING = 0.7  # structured meshes use cells of 0.7 max_edge, so their diagonals stay below max_edge
 
@@ -183,7 +185,12 @@ class Solid:
         return normals
 
     def to_mesh(self, max_edge):
-        """Watertight triangle mesh with per-vertex albedo colours."""
+        """Watertight triangle mesh with per-vertex albedo colours, sRGB-encoded.
+
+        The photos store gamma-encoded values (develop: gamma 1.8-2.6) and mesh viewers read 8-bit
+        vertex colours as sRGB, so a reconstruction from the photos is compared with the albedo
+        as it looks: in linear RGB the red dome's chromaticity is (0.75, 0.15, 0.10), in the
+        photos and in sRGB (0.53, 0.26, 0.21)."""
         if self.base_mesh is not None:
             vertices, faces = self.base_mesh(max_edge)
         else:
@@ -191,7 +198,7 @@ class Solid:
             vertices, faces = hull.vertices, hull.faces
         vertices, faces = bisect_long_edges(vertices, faces, max_edge)
         albedo = self.material.albedo(vertices, self.normal_at(vertices))  # [num_vertices, 3] in [0, 1]
-        colors = np.concatenate([np.round(albedo * 255), np.full((len(vertices), 1), 255)], axis=1)
+        colors = np.concatenate([np.round(encode_srgb(albedo) * 255), np.full((len(vertices), 1), 255)], axis=1)
         return trimesh.Trimesh(vertices, faces, vertex_colors=colors.astype(np.uint8), process=False)
 
 
