@@ -12,13 +12,14 @@ from cpast_studio.plugins.registry import MethodSpecification
 
 def with_color_appearance_loss(config: TrainerConfig) -> TrainerConfig:
     """The paper's color appearance embedding loss, and what lets its few color photos show: on
-    the demo (cpast-fast, 600 steps) the dome's chromaticity error fell from 0.78 to 0.59 of a
-    gray mesh's with the last two settings."""
+    the demo (cpast-fast) the dome's chromaticity error is 0.35 of a gray mesh's, 0.64 when the
+    chroma sees the appearance embedding (one run each)."""
     model = config.pipeline.model
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # gray photos train luminance only
     model.sdf_field.chroma_sees_appearance = False  # chroma of the surface, not of the mostly gray embeddings
-    config.pipeline.datamanager.color_ray_share = 0.25  # 2 of 40 photos saw the dome in color: make their rays common
+    # The color photos' rays keep their natural share: a quarter of every batch from them
+    # (datamanager.color_ray_share 0.25) gave 0.38 on the dome and tinted the stone.
     return config
 
 
@@ -39,10 +40,11 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
     # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0).
     config.pipeline.model.geometry_loss_mult = 0.5
-    # The paper's draw from one image stays: drawing from all the batch's images ("batch") passed
-    # F1 31.9 at 1% of the width on the demo at step 200 instead of 500 and ended at 44.3
-    # instead of 40.0 (benchmarks/speed.py), but the dome's chromaticity error / a gray mesh's
-    # went 0.44 -> 0.60 (the quick start; one run each).
+    # Points drawn from all the batch's images, not one: on the demo F1 at 1% of the width stays
+    # above 37 from step 200 instead of dipping to 17 at step 400 as the surface swells, ends at
+    # 44.3 instead of 40.0 (benchmarks/speed.py), and the dome's chromaticity error / a gray
+    # mesh's is 0.38 instead of 0.72 (the quick start before color_ray_share went to 0; one run each).
+    config.pipeline.model.geometry_loss_points_from = "batch"
     return config
 
 

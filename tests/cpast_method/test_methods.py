@@ -34,15 +34,14 @@ def test_cpast_has_the_papers_settings():
     fast_config = discover_methods()["cpast-fast"].config
     fast = fast_config.pipeline.model
     assert (fast.geometry_loss, fast.geometry_loss_mult, fast.color_loss, fast.sdf_field.encoding) == ("dense", 0.5, "luminance", "hash")
-    assert fast.geometry_loss_points_from == "one-image"
+    assert fast.geometry_loss_points_from == "batch"  # steadier on a short run
     # its longer run stretches the schedules with it
     assert (fast_config.max_num_iterations, fast.cos_anneal_end) == (1200, 300)
     assert {group["scheduler"].max_steps for group in fast_config.optimizers.values()} == {1200}
-    for name in ("cpast", "cpast-fast"):  # chroma of the surface alone, color photos' rays a quarter of each batch
+    for name in ("cpast", "cpast-fast"):  # chroma of the surface alone; color photos' rays at their natural share
         method = discover_methods()[name].config.pipeline
         assert (method.model.sdf_field.color_output, method.model.sdf_field.chroma_sees_appearance) == ("luminance_chroma", False)
-        assert method.datamanager.color_ray_share == 0.25
-    assert discover_methods()["neus-w-fast"].config.pipeline.datamanager.color_ray_share == 0.0
+        assert method.datamanager.color_ray_share == 0.0
 
 
 def _model_from_flags(method, flags, metadata):
