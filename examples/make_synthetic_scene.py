@@ -11,7 +11,7 @@ masks. Written workspace:
     masks/<name>.png                    255 keep, 0 occluder (masked photos only)
     sparse/0/{cameras,images,points3D,rigs,frames}.bin   COLMAP binary model with tracks
     dense/fused.ply, dense/fused.ply.vis, dense/sparse/  COLMAP-fusion-like dense cloud
-    gt_mesh.ply                         ground-truth building + plaza, per-vertex albedo (sRGB)
+    gt_mesh.ply                         ground-truth surface of building + plaza, per-vertex albedo (sRGB)
     scene.json                          metadata: world transform, building width, photo styles
 
 Everything is in one random similarity-transformed "world" frame, like a
@@ -105,14 +105,33 @@ def occluder_mask(coverage):
     return np.where(occluded > 0, 0, 255).astype(np.uint8)
 
 
+HIDDEN_PROBE = 0.02
+"""Metres off a face's centre, along its normal, where ground_truth_mesh looks for another solid."""
+
+
 def ground_truth_mesh(building, world):
-    """Concatenated watertight parts (building + plaza) in the world frame, per-vertex albedo (sRGB)."""
-    parts = [solid.to_mesh(max_edge=3.0 if solid.part == "plaza" else 0.8) for solid in building.solids]
+    """The building's and plaza's surface in the world frame, per-vertex albedo (sRGB).
+
+    Each part is meshed watertight, then its faces that lie inside or against another part are
+    dropped (the body's underside on the plinth, the dome's base on the drum: 56% of the
+    theater's building area): no photo sees them and no reconstruction can have them, so they
+    would only lower recall, as a scan of the building would not have them either."""
+    parts = [exposed_faces(solid.to_mesh(max_edge=3.0 if solid.part == "plaza" else 0.8), solid, building.solids)
+             for solid in building.solids]
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts])
     vertices = world.points(np.concatenate([p.vertices for p in parts]))
     faces = np.concatenate([p.faces + offset for p, offset in zip(parts, offsets)])
     colors = np.concatenate([p.visual.vertex_colors for p in parts])
     return trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
+
+
+def exposed_faces(mesh, solid, solids):
+    """The faces of `solid`'s mesh whose outside, HIDDEN_PROBE off the face, is in no other solid."""
+    outside = mesh.triangles_center + HIDDEN_PROBE * mesh.face_normals  # [num_faces, 3]
+    hidden = np.any([other.contains(outside) for other in solids if other is not solid], axis=0)
+    mesh.update_faces(~hidden)
+    mesh.remove_unreferenced_vertices()
+    return mesh
 
 
 def building_bounds(building, margin=2.0):

@@ -180,6 +180,23 @@ def test_ground_truth_mesh(metadata):
     assert metadata["building_width"] < np.linalg.norm(extent) < 10 * metadata["building_width"]
 
 
+def test_ground_truth_keeps_only_the_surface_of_touching_parts():
+    """Two boxes side by side and a third sunk into them: the ground truth is their union's
+    surface, without the faces where they touch or that lie inside."""
+    sys.path.insert(0, str(GENERATOR.parent))
+    from make_synthetic_scene import exposed_faces
+    from synthetic.materials import Material
+    from synthetic.primitives import box
+
+    stone = Material(base=(0.5, 0.5, 0.5))
+    solids = [box([0, 0, 0], [2, 2, 2], material=stone), box([2, 0, 0], [4, 2, 2], material=stone),
+              box([1, 0.5, 1], [3, 1.5, 3], material=stone)]
+    meshes = [exposed_faces(solid.to_mesh(max_edge=0.5), solid, solids) for solid in solids]
+    union_area = 2 * (4 * 2 + 4 * 2 + 2 * 2) + 4 * (2 * 1) - 2 * 1  # 4 x 2 x 2 block + the part above it
+    assert sum(mesh.area for mesh in meshes) == pytest.approx(union_area)
+    assert all(mesh.visual.vertex_colors.shape == (len(mesh.vertices), 4) for mesh in meshes)
+
+
 def test_ground_truth_colors_are_encoded_as_the_photos_are(metadata):
     """The dome's hue in the mesh is the hue the color photos show (sRGB), not linear albedo's:
     in linear RGB its red chromaticity is 0.75, in the photos about 0.55."""

@@ -184,6 +184,10 @@ class Solid:
             normals[closer] = c_normal[closer]
         return normals
 
+    def contains(self, points):
+        """[num] bool: strictly inside every constraint."""
+        return np.all([constraint.signed_distance(points)[0] < 0 for constraint in self.constraints], axis=0)
+
     def to_mesh(self, max_edge):
         """Watertight triangle mesh with per-vertex albedo colours, sRGB-encoded.
 
