@@ -4,6 +4,7 @@
     python benchmarks/ablation.py                       # demo scene + chapel, both regimes
     python benchmarks/ablation.py --scenes theater --steps 300
     python benchmarks/ablation.py --settings "+ Dense geo" --keep-other-rows   # redo some rows
+    python benchmarks/ablation.py --rescore     # score the last run's meshes again (new ground truth)
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
 (`cpast-fast` is the last row; the geometry losses use its lambda), extracts its mesh, and
@@ -129,7 +130,11 @@ def main() -> None:
     parser.add_argument("--work-dir", type=Path, default=Path("/tmp/cpast_ablation"))
     parser.add_argument("--keep-other-rows", action="store_true",
                         help="rerun only --settings and keep the other rows of results/ablation.json (same --steps and --work-dir)")
+    parser.add_argument("--rescore", action="store_true",
+                        help="train nothing: score every row of results/ablation.json again from its mesh under --work-dir")
     args = parser.parse_args()
+    if args.rescore:
+        return rescore(args.work_dir)
 
     kept = earlier_rows(args.steps, args.settings) if args.keep_other_rows else []
     rows = []
@@ -152,6 +157,24 @@ def main() -> None:
                 write_results(in_table_order(kept + rows), args.steps)  # after every run: a long benchmark keeps what it has
             mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
     print(table(in_table_order(kept + rows)))
+
+
+def rescore(work_dir: Path) -> None:
+    """The last results' rows scored again against the scenes' current ground truth (their
+    training minutes kept), and their pictures drawn again."""
+    earlier = json.loads((RESULTS / "ablation.json").read_text())
+    rows, runs = [], {}
+    for row in earlier["rows"]:
+        scene_dir = scene_folder(row["scene"], work_dir / "scenes")
+        scene = json.loads((scene_dir / "scene.json").read_text())
+        gt = trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+        run_dir = kept_run_dir(run_folder(work_dir, row["scene"], row["views"], row["setting"]), scene_dir)
+        rows.append({**row, "metrics": evaluate(run_dir, gt, scene["building_width"])})
+        runs.setdefault((row["scene"], row["views"]), (scene_dir, scene, gt, {}))[3][row["setting"]] = run_dir
+    write_results(rows, earlier["steps"])
+    for (scene_name, regime), (scene_dir, scene, gt, scene_runs) in runs.items():
+        mesh_picture(scene_dir, scene, scene_runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
+    print(table(rows))
 
 
 def run_folder(work_dir: Path, scene_name: str, regime: str, setting: str) -> Path:

@@ -197,6 +197,17 @@ def test_ground_truth_keeps_only_the_surface_of_touching_parts():
     assert all(mesh.visual.vertex_colors.shape == (len(mesh.vertices), 4) for mesh in meshes)
 
 
+def test_the_colored_threshold_picks_out_the_dome_alone():
+    """ns-eval-mesh's default "colored" part of the demo's ground truth is the red dome, not stone."""
+    from cpast_studio.evaluation.mesh_metrics import chromaticity, sample_surface
+    from cpast_studio.utils.colors import COLORED_THRESHOLD
+
+    samples = sample_surface(trimesh.load(SCENE / "gt_mesh.ply", process=False), 20_000)
+    colored = np.abs(chromaticity(samples.colors) - 1 / 3).sum(axis=1) > COLORED_THRESHOLD
+    assert 0.005 < colored.mean() < 0.03  # the dome is about 1% of the surface
+    assert (red_chromaticity(samples.colors[colored] * 255) > 0.45).all()
+
+
 def test_ground_truth_colors_are_encoded_as_the_photos_are(metadata):
     """The dome's hue in the mesh is the hue the color photos show (sRGB), not linear albedo's:
     in linear RGB its red chromaticity is 0.75, in the photos about 0.55."""
@@ -228,4 +239,9 @@ def test_generator_runs_with_other_options(tmp_path):
     metadata = json.loads((output / "scene.json").read_text(encoding="utf-8"))
     assert metadata["scene"] == "chapel" and metadata["seed"] == 3
     assert len(list((output / "images").iterdir())) == 6
-    assert trimesh.load(output / "gt_mesh.ply", process=False).visual.vertex_colors is not None
+    gt_colors = trimesh.load(output / "gt_mesh.ply", process=False).visual.vertex_colors[:, :3] / 255
+    from cpast_studio.evaluation.mesh_metrics import chromaticity
+    from cpast_studio.utils.colors import COLORED_THRESHOLD
+
+    colored = np.abs(chromaticity(gt_colors) - 1 / 3).sum(axis=1) > COLORED_THRESHOLD
+    assert colored.any() and (gt_colors[colored, 1] > gt_colors[colored, 0]).all()  # the green copper spire

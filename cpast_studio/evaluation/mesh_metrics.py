@@ -50,6 +50,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from cpast_studio.utils.colors import COLORED_THRESHOLD
 from cpast_studio.utils.errors import CpastUserError
 
 DARK_SUM = 0.05
@@ -290,7 +291,7 @@ def _error_summary(gt_chroma: np.ndarray, pred_chroma: np.ndarray, gray_chroma: 
 
 def color_scores(
     gt_colors: Optional[np.ndarray], pred_colors: Optional[np.ndarray], matched: np.ndarray,
-    max_distance: float, colored_threshold: float = 0.25,
+    max_distance: float, colored_threshold: float = COLORED_THRESHOLD,
 ) -> dict:
     """Chromaticity errors (step 7): gt sample colors [m, 3], predicted colors at their closest
     points [k, 3] for the `matched` gt samples [m] bool (within max_distance)."""
@@ -320,7 +321,7 @@ def evaluate_meshes(
     pred: trimesh.Trimesh, gt: trimesh.Trimesh, thresholds: Optional[Sequence[float]] = None,
     relative_thresholds: Sequence[float] = (0.005, 0.01, 0.02), width: Optional[float] = None,
     width_source: str = "--width", num_samples: int = 100_000, crop_margin: Optional[float] = 0.05,
-    auc_max: Optional[float] = None, auc_steps: int = 100, colored_threshold: float = 0.25, seed: int = 0,
+    auc_max: Optional[float] = None, auc_steps: int = 100, colored_threshold: float = COLORED_THRESHOLD, seed: int = 0,
 ) -> dict:
     """All scores as a JSON-ready dict. `thresholds` in world units override `relative_thresholds`
     (fractions of the width); `crop_margin` is a fraction of the width, None to not crop;

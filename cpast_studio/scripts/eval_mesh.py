@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Optional, Tuple
 
 from cpast_studio.scripts.cli import run_command
+from cpast_studio.utils.colors import COLORED_THRESHOLD
 from cpast_studio.utils.errors import CpastUserError
 
 
@@ -47,8 +48,8 @@ class EvalMesh:
     """Upper end of the AUC range in world units; the largest threshold by default."""
     auc_steps: int = 100
     """Thresholds (midpoints of equal intervals) averaged over the AUC range."""
-    colored_threshold: float = 0.25
-    """L1 chromaticity distance from gray above which a gt sample counts as colored."""
+    colored_threshold: float = COLORED_THRESHOLD
+    """L1 chromaticity distance from gray above which a gt sample counts as colored (a red dome or a green copper spire, not stone)."""
     seed: int = 0
     """Seed of the surface sampling (the same for both meshes)."""
     output_path: Optional[Path] = None
