@@ -192,7 +192,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test of the script, not a measurement")
     parser.add_argument("--rays", type=int, help="rays per batch of every method in the step comparison (default 512; quick: 32)")
     parser.add_argument("--rounds", type=int, default=3, help="measured rounds of the step comparison (after one warm-up round)")
-    parser.add_argument("--target-f1", type=float, default=31.9, help="F1 at 1%% of the width to reach (default: what cpast-fast's losses reached on the demo in 300 steps before the faster hash grid)")
+    parser.add_argument("--target-f1", type=float, default=39.5, help="F1 at 1%% of the width to reach (default: what cpast-fast's defaults reached on the demo before the faster hash grid, commit 414fa48^: 600 steps, 483 s of training + 55 s for the mesh on this project's CPU machine)")
     parser.add_argument("--f1-every", type=int, help="steps between mesh evaluations (default 100; quick: 5)")
     parser.add_argument("--mesh-resolutions", type=int, nargs="+", help="default 256 512 1024; quick: 32 64")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")

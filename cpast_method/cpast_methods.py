@@ -12,14 +12,15 @@ from cpast_studio.plugins.registry import MethodSpecification
 
 def with_color_appearance_loss(config: TrainerConfig) -> TrainerConfig:
     """The paper's color appearance embedding loss, and what lets its few color photos show: on
-    the demo (cpast-fast) the dome's chromaticity error is 0.35 of a gray mesh's, 0.64 when the
-    chroma sees the appearance embedding (one run each)."""
+    the demo (cpast-fast) the dome's chromaticity error is 0.33 of a gray mesh's, 0.63 when the
+    chroma sees the appearance embedding (one run each, README)."""
     model = config.pipeline.model
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # gray photos train luminance only
     model.sdf_field.chroma_sees_appearance = False  # chroma of the surface, not of the mostly gray embeddings
     # The color photos' rays keep their natural share: a quarter of every batch from them
-    # (datamanager.color_ray_share 0.25) gave 0.38 on the dome and tinted the stone.
+    # (datamanager.color_ray_share 0.25) gave 0.36 on the dome and tinted the stone (1.48 of a
+    # gray mesh's error over the whole mesh, against 0.62).
     return config
 
 
