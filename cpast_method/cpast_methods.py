@@ -41,10 +41,11 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
     # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0).
     config.pipeline.model.geometry_loss_mult = 0.5
-    # Points drawn from all the batch's images, not one: on the demo F1 at 1% of the width stays
-    # above 37 from step 200 instead of dipping to 17 at step 400 as the surface swells, ends at
-    # 44.3 instead of 40.0 (benchmarks/speed.py), and the dome's chromaticity error / a gray
-    # mesh's is 0.38 instead of 0.72 (the quick start before color_ray_share went to 0; one run each).
+    # Points drawn from all the batch's images, not one: with the paper's one-image draw the
+    # surface swelled mid-run (F1 at 1% of the width dipped to 17 at step 400); with this one
+    # F1 climbs steadily to 52.9 (benchmarks/speed.py). On the quick start: F1 34.9 against 31.6,
+    # the dome's chromaticity error / a gray mesh's 0.36 against 0.71 (both with color_ray_share
+    # 0.25, one run each).
     config.pipeline.model.geometry_loss_points_from = "batch"
     return config
 
