@@ -163,11 +163,12 @@ def rescore(work_dir: Path) -> None:
     """The last results' rows scored again against the scenes' current ground truth (their
     training minutes kept), and their pictures drawn again."""
     earlier = json.loads((RESULTS / "ablation.json").read_text())
-    rows, runs = [], {}
+    rows, runs, scenes = [], {}, {}
     for row in earlier["rows"]:
-        scene_dir = scene_folder(row["scene"], work_dir / "scenes")
-        scene = json.loads((scene_dir / "scene.json").read_text())
-        gt = trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+        if row["scene"] not in scenes:
+            scene_dir = scene_folder(row["scene"], work_dir / "scenes")
+            scenes[row["scene"]] = scene_dir, json.loads((scene_dir / "scene.json").read_text()), trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+        scene_dir, scene, gt = scenes[row["scene"]]
         run_dir = kept_run_dir(run_folder(work_dir, row["scene"], row["views"], row["setting"]), scene_dir)
         rows.append({**row, "metrics": evaluate(run_dir, gt, scene["building_width"])})
         runs.setdefault((row["scene"], row["views"]), (scene_dir, scene, gt, {}))[3][row["setting"]] = run_dir

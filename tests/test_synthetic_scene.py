@@ -165,9 +165,10 @@ def test_masks(metadata):
         assert (mask == 255).mean() > 0.5
 
 
-def red_chromaticity(colors: np.ndarray) -> np.ndarray:  # 8-bit rgb [..., 3] -> r / (r + g + b) [...]
-    colors = colors.astype(np.float64)
-    return colors[..., 0] / np.maximum(colors.sum(axis=-1), 1)
+def red_chromaticity(colors: np.ndarray) -> np.ndarray:  # 8-bit rgb [..., 3] -> r / (r + g + b) [n]
+    from cpast_studio.evaluation.mesh_metrics import chromaticity
+
+    return chromaticity(colors.reshape(-1, 3) / 255)[:, 0]
 
 
 def test_ground_truth_mesh(metadata):
