@@ -51,6 +51,12 @@ def scene_folder(name: str, cache: Path) -> Path:
     return folder
 
 
+def load_scene(name: str, work_dir: Path) -> tuple:
+    """The scene's folder, its scene.json and its ground-truth mesh."""
+    scene_dir = scene_folder(name, work_dir / "scenes")
+    return scene_dir, json.loads((scene_dir / "scene.json").read_text()), trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+
+
 def ten_view_subset(scene: dict) -> list:
     """9 gray full views spread over the ring + the color photo that shows the colored part best."""
     gray_full = [image["name"] for image in scene["images"] if image["mode"] != "color" and image["kind"] == "full"]
@@ -139,9 +145,7 @@ def main() -> None:
     kept = earlier_rows(args.steps, args.settings) if args.keep_other_rows else []
     rows = []
     for scene_name in args.scenes:
-        scene_dir = scene_folder(scene_name, args.work_dir / "scenes")
-        scene = json.loads((scene_dir / "scene.json").read_text())
-        gt = trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+        scene_dir, scene, gt = load_scene(scene_name, args.work_dir)
         for regime in args.regimes:
             names = ten_view_subset(scene) if regime == "10" else []
             runs = {}
@@ -166,8 +170,7 @@ def rescore(work_dir: Path) -> None:
     rows, runs, scenes = [], {}, {}
     for row in earlier["rows"]:
         if row["scene"] not in scenes:
-            scene_dir = scene_folder(row["scene"], work_dir / "scenes")
-            scenes[row["scene"]] = scene_dir, json.loads((scene_dir / "scene.json").read_text()), trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+            scenes[row["scene"]] = load_scene(row["scene"], work_dir)
         scene_dir, scene, gt = scenes[row["scene"]]
         run_dir = kept_run_dir(run_folder(work_dir, row["scene"], row["views"], row["setting"]), scene_dir)
         rows.append({**row, "metrics": evaluate(run_dir, gt, scene["building_width"])})

@@ -42,6 +42,7 @@ def test_cpast_has_the_papers_settings():
         method = discover_methods()[name].config.pipeline
         assert (method.model.sdf_field.color_output, method.model.sdf_field.chroma_sees_appearance) == ("luminance_chroma", False)
         assert method.datamanager.color_ray_share == 0.0
+    assert discover_methods()["neus-w-fast"].config.pipeline.datamanager.color_ray_share == 0.0
 
 
 def _model_from_flags(method, flags, metadata):
