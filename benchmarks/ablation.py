@@ -8,9 +8,9 @@
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
 (`cpast-fast` is the last row; the geometry losses use its lambda), extracts its mesh, and
-scores it against the scene's ground truth with ns-eval-mesh's procedure. The ground truth is
-cropped to the scene sphere that the dataparser derives (the region every method reconstructs;
-the generated plaza reaches far beyond it). Thresholds are fractions of the building's width (scene.json). Writes, under
+scores it against the scene's ground truth as `ns-eval-mesh --scene-json` does: both meshes
+cropped to the scene's evaluation box (the building from the ground to its top, plus 5% of its
+width), thresholds as fractions of the building's width. Writes, under
 benchmarks/results/: ablation.md (the table), ablation.json, and ablation_<scene>_<regime>.png
 (the meshes side by side).
 """
@@ -46,7 +46,7 @@ def scene_folder(name: str, cache: Path) -> Path:
     if name == "theater":
         return REPO / "examples" / "theater"
     folder = cache / name
-    if not (folder / "scene.json").is_file():
+    if not (folder / "scene.json").is_file() or "eval_box" not in json.loads((folder / "scene.json").read_text()):
         subprocess.run([sys.executable, str(REPO / "examples" / "make_synthetic_scene.py"), "--output", str(folder), "--scene", name, "--seed", "1"], check=True)
     return folder
 
@@ -84,20 +84,12 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     return config.get_base_dir()
 
 
-def crop_to_scene_sphere(gt: trimesh.Trimesh, run_dir: Path) -> trimesh.Trimesh:
-    from cpast_studio.data.dataparsers.base_dataparser import load_dataparser_transform
-
-    transform, scale = load_dataparser_transform(run_dir / "dataparser_transforms.json")
-    normalized = scale * (gt.triangles_center @ transform[:, :3].T + transform[:, 3])
-    keep = np.linalg.norm(normalized, axis=1) <= 1.0
-    return gt.submesh([np.flatnonzero(keep)], append=True)
-
-
-def evaluate(run_dir: Path, gt: trimesh.Trimesh, width: float) -> dict:
+def evaluate(run_dir: Path, gt: trimesh.Trimesh, scene: dict) -> dict:
     from cpast_studio.evaluation.mesh_metrics import evaluate_meshes
 
     pred = trimesh.load(run_dir / "mesh.ply", process=False)
-    return evaluate_meshes(pred, crop_to_scene_sphere(gt, run_dir), relative_thresholds=RELATIVE_THRESHOLDS, width=width, width_source="scene.json")
+    return evaluate_meshes(pred, gt, relative_thresholds=RELATIVE_THRESHOLDS, width=scene["building_width"],
+                           width_source="scene.json", eval_box=scene["eval_box"], eval_box_source="scene.json's eval_box")
 
 
 def _number(value, digits: int) -> str:
@@ -119,11 +111,15 @@ def table(rows: list) -> str:
 
 
 def mesh_picture(scene_dir: Path, scene: dict, runs: dict, gt: trimesh.Trimesh, path: Path) -> None:
+    from cpast_studio.evaluation.crop_region import CropBox, crop_mesh
+    from cpast_studio.evaluation.mesh_metrics import CROP_EDGE
     from cpast_studio.exporter.mesh_preview import save_mesh_pictures
 
     up = np.asarray(scene["world_transform"]["rotation"]) @ np.array([0.0, 0.0, 1.0])
-    first = next(iter(runs.values()))
-    meshes = [crop_to_scene_sphere(gt, first)] + [trimesh.load(d / "mesh.ply", process=False) for d in runs.values()]
+    width = scene["building_width"]
+    region = CropBox.from_json(scene["eval_box"], 0.05 * width, "scored region")  # ns-eval-mesh's default margin
+    meshes = [crop_mesh(gt, region, CROP_EDGE * width, "ground-truth")]
+    meshes += [trimesh.load(d / "mesh.ply", process=False) for d in runs.values()]
     save_mesh_pictures(meshes, ["ground truth"] + list(runs), up, path)
 
 
@@ -156,7 +152,7 @@ def main() -> None:
                     continue
                 started = time.perf_counter()
                 runs[setting] = train_setting(scene_dir, run_folder(args.work_dir, scene_name, regime, setting), *SETTINGS[setting], args.steps, names)
-                metrics = evaluate(runs[setting], gt, scene["building_width"])
+                metrics = evaluate(runs[setting], gt, scene)
                 rows.append({"scene": scene_name, "views": regime, "setting": setting, "metrics": metrics, "minutes": (time.perf_counter() - started) / 60})
                 write_results(in_table_order(kept + rows), args.steps)  # after every run: a long benchmark keeps what it has
             mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
@@ -173,7 +169,7 @@ def rescore(work_dir: Path) -> None:
             scenes[row["scene"]] = load_scene(row["scene"], work_dir)
         scene_dir, scene, gt = scenes[row["scene"]]
         run_dir = kept_run_dir(run_folder(work_dir, row["scene"], row["views"], row["setting"]), scene_dir)
-        rows.append({**row, "metrics": evaluate(run_dir, gt, scene["building_width"])})
+        rows.append({**row, "metrics": evaluate(run_dir, gt, scene)})
         runs.setdefault((row["scene"], row["views"]), (scene_dir, scene, gt, {}))[3][row["setting"]] = run_dir
     write_results(rows, earlier["steps"])
     for (scene_name, regime), (scene_dir, scene, gt, scene_runs) in runs.items():

@@ -7,8 +7,8 @@
    interleaved round by round (a busy machine slows all three alike): seconds per iteration,
    rays/s, seconds per 1k iterations, and each iteration's cost relative to `cpast`'s.
 2. Time to F1: `cpast-fast` with its defaults on the demo scene, its mesh scored every
-   --f1-every steps with the ablation's procedure (F1 at 1% of the building's width, ground truth
-   cropped to the scene sphere); training seconds until F1 reaches --target-f1 (the mesh
+   --f1-every steps with the ablation's procedure (F1 at 1% of the building's width in the
+   scene's evaluation box); training seconds until F1 reaches --target-f1 (the mesh
    evaluations are not counted), plus the seconds of that mesh.
 3. Mesh extraction of that trained model at each --mesh-resolutions, each in a fresh process:
    seconds and peak resident memory (VmHWM), also before meshing (model and data);
@@ -116,7 +116,7 @@ def time_to_f1(output: Path, target: float, every: int, steps: int, resolution: 
         started = time.perf_counter()
         export_surface_mesh(trainer.pipeline, trainer.base_dir / "mesh.ply", resolution)
         mesh_seconds = time.perf_counter() - started
-        f1 = evaluate(trainer.base_dir, gt, scene["building_width"])["f1"]
+        f1 = evaluate(trainer.base_dir, gt, scene)["f1"]
         evaluations.append({"step": step + 1, "training_seconds": training_seconds, "mesh_seconds": mesh_seconds, "f1": f1})
     trainer.save_checkpoint(steps - 1)
     reached = next((e for e in evaluations if e["f1"][1] >= target), None)
@@ -192,7 +192,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test of the script, not a measurement")
     parser.add_argument("--rays", type=int, help="rays per batch of every method in the step comparison (default 512; quick: 32)")
     parser.add_argument("--rounds", type=int, default=3, help="measured rounds of the step comparison (after one warm-up round)")
-    parser.add_argument("--target-f1", type=float, default=39.5, help="F1 at 1%% of the width to reach (default: what cpast-fast's defaults reached on the demo before the faster hash grid, commit 414fa48^: 600 steps, 483 s of training + 55 s for the mesh on this project's CPU machine)")
+    parser.add_argument("--target-f1", type=float, default=55.9, help="F1 at 1%% of the width to reach (default: what cpast-fast's defaults reached on the demo before the faster hash grid, commit 414fa48^: 600 steps, 483 s of training + 55 s for the mesh on this project's CPU machine)")
     parser.add_argument("--f1-every", type=int, help="steps between mesh evaluations (default 100; quick: 5)")
     parser.add_argument("--mesh-resolutions", type=int, nargs="+", help="default 256 512 1024; quick: 32 64")
     parser.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")

@@ -12,15 +12,15 @@ from cpast_studio.plugins.registry import MethodSpecification
 
 def with_color_appearance_loss(config: TrainerConfig) -> TrainerConfig:
     """The paper's color appearance embedding loss, and what lets its few color photos show: on
-    the demo (cpast-fast) the dome's chromaticity error is 0.33 of a gray mesh's, 0.63 when the
+    the demo (cpast-fast) the dome's chromaticity error is 0.32 of a gray mesh's, 0.62 when the
     chroma sees the appearance embedding (one run each, README)."""
     model = config.pipeline.model
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # gray photos train luminance only
     model.sdf_field.chroma_sees_appearance = False  # chroma of the surface, not of the mostly gray embeddings
     # The color photos' rays keep their natural share: a quarter of every batch from them
-    # (datamanager.color_ray_share 0.25) gave 0.36 on the dome and tinted the stone (1.48 of a
-    # gray mesh's error over the whole mesh, against 0.62).
+    # (datamanager.color_ray_share 0.25) gave 0.35 on the dome and tinted the stone (1.35 of a
+    # gray mesh's error over the whole mesh, against 0.64).
     return config
 
 
@@ -36,16 +36,17 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     # 1200 steps (6-8 minutes with the mesh on 2 cores: inside the 10-minute budget even on a slow
     # day, which 1500 at 9.2 minutes was not by much): on the demo, F1 at 1% of the width and the
     # dome's chromaticity error / a gray mesh's went 30.9, 0.59 (600 steps) -> 31.6, 0.46 (1000)
-    # -> 31.4, 0.40 (1200) -> 32.1, 0.41 (1500), ns-eval-mesh defaults, one run each.
+    # -> 31.4, 0.40 (1200) -> 32.1, 0.41 (1500), one run each, against the whole ground truth of
+    # an earlier demo (before the evaluation box).
     config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast", max_steps=1200))
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
-    # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0).
+    # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0) (the same earlier scoring).
     config.pipeline.model.geometry_loss_mult = 0.5
     # Points drawn from all the batch's images, not one: with the paper's one-image draw the
     # surface swelled mid-run (F1 at 1% of the width dipped to 17 at step 400); with this one
-    # F1 climbs steadily to 52.9 (benchmarks/speed.py). On the quick start: F1 34.9 against 31.6,
-    # the dome's chromaticity error / a gray mesh's 0.36 against 0.71 (both with color_ray_share
-    # 0.25, one run each).
+    # F1 climbs steadily (benchmarks/speed.py). On the quick start: F1 67.4 against 60.6, the
+    # dome's chromaticity error / a gray mesh's 0.35 against 0.70 (both with color_ray_share 0.25,
+    # one run each).
     config.pipeline.model.geometry_loss_points_from = "batch"
     return config
 

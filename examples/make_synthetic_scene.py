@@ -12,7 +12,7 @@ masks. Written workspace:
     sparse/0/{cameras,images,points3D,rigs,frames}.bin   COLMAP binary model with tracks
     dense/fused.ply, dense/fused.ply.vis, dense/sparse/  COLMAP-fusion-like dense cloud
     gt_mesh.ply                         ground-truth surface of building + plaza, per-vertex albedo (sRGB)
-    scene.json                          metadata: world transform, building width, photo styles
+    scene.json                          metadata: world transform, building width, evaluation box, photo styles
 
 Everything is in one random similarity-transformed "world" frame, like a
 real SfM result. Usage:
@@ -112,11 +112,13 @@ HIDDEN_PROBE = 0.02
 def ground_truth_mesh(building, world):
     """The building's and plaza's surface in the world frame, per-vertex albedo (sRGB).
 
-    Each part is meshed watertight, then its faces that lie inside or against another part are
-    dropped (the body's underside on the plinth, the dome's base on the drum: 56% of the
-    theater's building area): no photo sees them and no reconstruction can have them, so they
-    would only lower recall, as a scan of the building would not have them either."""
-    parts = [exposed_faces(solid.to_mesh(max_edge=3.0 if solid.part == "plaza" else 0.8), solid, building.solids)
+    Only what a photo can see, as in a scan of the building: each part is meshed watertight, then
+    its faces that lie inside or against another part are dropped (the body's underside on the
+    plinth, the dome's base on the drum: 56% of the theater's building area), and so is the
+    plaza's underside (every camera is above the ground; a third of the theater's ground truth
+    near the building). No reconstruction can have those faces: they would only lower recall."""
+    parts = [above_ground(exposed_faces(solid.to_mesh(max_edge=3.0 if solid.part == "plaza" else 0.8),
+                                        solid, building.solids), solid)
              for solid in building.solids]
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts])
     vertices = world.points(np.concatenate([p.vertices for p in parts]))
@@ -132,6 +134,26 @@ def exposed_faces(mesh, solid, solids):
     mesh.update_faces(~hidden)
     mesh.remove_unreferenced_vertices()
     return mesh
+
+
+def above_ground(mesh, solid):
+    """The plaza's mesh without its underside (faces facing down); other parts unchanged."""
+    if solid.part == "plaza":
+        mesh.update_faces(mesh.face_normals[:, 2] > -0.5)
+        mesh.remove_unreferenced_vertices()
+    return mesh
+
+
+def evaluation_box(building, world):
+    """The building's box from the ground (z = 0) to its top, in the world frame: the region
+    ns-eval-mesh scores (plus its crop margin), as NeuralRecon-W's per-scene evaluation box.
+    center [3] and half_extents [3] in world units, axes [3, 3]: rows are the box's x, y, z."""
+    points = np.concatenate([s.hull_points for s in building.building_solids])
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo[2] = min(lo[2], 0.0)
+    return {"center": world.points(((lo + hi) / 2)[None])[0].tolist(), "axes": world.rotation.T.tolist(),
+            "half_extents": (world.scale * (hi - lo) / 2).tolist(),
+            "description": "the building's bounding box from the ground to its top (local frame axes)"}
 
 
 def building_bounds(building, margin=2.0):
@@ -184,6 +206,7 @@ def scene_metadata(args, building, world, views, names, styles, masks, lightings
         "building_width": float(world.scale * np.max(hi - lo)),
         "building_width_local_m": float(np.max(hi - lo)),
         "building_bbox_local": {"min_xy": lo.tolist(), "max_xy": hi.tolist()},
+        "eval_box": evaluation_box(building, world),
         "signature_part": building.signature_part,
         "signature_description": building.signature_description,
         "world_transform": world.to_json(),

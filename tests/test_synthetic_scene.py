@@ -198,6 +198,32 @@ def test_ground_truth_keeps_only_the_surface_of_touching_parts():
     assert all(mesh.visual.vertex_colors.shape == (len(mesh.vertices), 4) for mesh in meshes)
 
 
+def to_local(metadata, points):
+    """Local metres (z up, ground at 0) of world points [n, 3]."""
+    world = metadata["world_transform"]
+    return (points - np.asarray(world["translation"])) / world["scale"] @ np.asarray(world["rotation"])
+
+
+def test_ground_truth_has_no_underside_and_the_evaluation_box_holds_the_building(metadata):
+    """No camera is below the ground, so the ground truth has no plaza underside; the evaluation
+    box goes from the ground to the top of the building and leaves the far plaza out."""
+    from cpast_studio.evaluation.crop_region import CropBox, read_eval_box
+
+    mesh = trimesh.load(SCENE / "gt_mesh.ply", process=False)
+    up = np.asarray(metadata["world_transform"]["up_direction_world"])
+    below_ground = to_local(metadata, mesh.triangles_center)[:, 2] < -0.01
+    assert below_ground.any() and not np.any(mesh.face_normals[below_ground] @ up < -0.5)  # plaza edges only
+    eval_box = read_eval_box(SCENE / "scene.json")
+    box = CropBox.from_json(eval_box, margin=0.01, source="test")  # the PLY stores float32
+    above_ground = to_local(metadata, mesh.vertices)[:, 2] > 0.01
+    assert box.contains(mesh.vertices[above_ground]).all()
+    area_inside = mesh.area_faces[box.contains(mesh.triangles_center)].sum()
+    assert area_inside < 0.5 * mesh.area  # the plaza reaches far beyond the building
+    center_height = to_local(metadata, np.asarray([eval_box["center"]]))[0, 2]
+    half_height = eval_box["half_extents"][2] / metadata["world_transform"]["scale"]
+    assert center_height - half_height == pytest.approx(0.0, abs=1e-6)  # the box's floor is the ground
+
+
 def test_the_colored_threshold_picks_out_the_dome_alone():
     """ns-eval-mesh's default "colored" part of the demo's ground truth is the red dome, not stone."""
     from cpast_studio.evaluation.mesh_metrics import chromaticity, sample_surface

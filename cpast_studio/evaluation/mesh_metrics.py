@@ -2,17 +2,22 @@
 
 The procedure follows NeuralRecon-W's evaluation (Sun et al. 2022, utils/eval_mesh.py):
 
-1. Crop. The region evaluated is the ground truth's oriented bounding box (it hugs the building
-   whatever the rotation of the world frame) enlarged by `crop_margin * width` on every side. The
-   predicted faces whose centroid lies outside are dropped before sampling (as NeuralRecon-W crops
-   the predicted mesh), so floaters, background and far geometry do not lower precision.
+1. Crop. The region evaluated is a box enlarged by `crop_margin * width` on every side: the
+   scene's evaluation box when one is given (NeuralRecon-W's per-scene bounding box: the
+   building from the ground to its top; a synthetic scene.json has one), else the ground truth's
+   oriented bounding box (it hugs the building whatever the rotation of the world frame). Each
+   mesh keeps its faces whose centroid lies inside, and faces longer than CROP_EDGE x width that
+   the boundary cuts are clipped to it exactly (a ground plane of a few large triangles). So
+   floaters, far ground and the underside of a reconstructed ground slab do not lower precision,
+   and ground far from the building does not lower recall.
 2. Sampling. `num_samples` points are drawn uniformly on each surface: faces are picked with
    probability proportional to their area, then uniform barycentric coordinates inside the face,
    with the same fixed seed for both meshes. A sample's color is the vertex colors interpolated with
    its barycentric weights (the face color for face-colored meshes).
-3. Distances: d_pred[i] from predicted sample i to the gt *surface*, d_gt[j] from gt sample j to
-   the (cropped) predicted surface: exact point-to-triangle distances (SurfaceIndex) up to a cap
-   (the largest threshold or t_max), beyond which a distance only counts as "farther".
+3. Distances: d_pred[i] from (cropped) predicted sample i to the whole gt *surface*, d_gt[j]
+   from (cropped) gt sample j to the whole predicted surface (no false misses at the boundary):
+   exact point-to-triangle distances (SurfaceIndex) up to a cap (the largest threshold or t_max),
+   beyond which a distance only counts as "farther".
    NeuralRecon-W measures to the other side's points (their gt is a dense scan); samples against
    samples would add the sample spacing to every distance (2.6 world units at 100k samples on the
    theater scene, over its low threshold of 0.86) and make the scores depend on `num_samples`.
@@ -50,6 +55,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from cpast_studio.evaluation.crop_region import CropBox, crop_mesh
 from cpast_studio.utils.colors import COLORED_THRESHOLD
 from cpast_studio.utils.errors import CpastUserError
 
@@ -58,6 +64,8 @@ DARK_SUM = 0.05
 GRAY_CHROMATICITY = np.full(3, 1.0 / 3.0)
 QUERY_CHUNK = 8192
 """Points per batch of closest-point queries (bounds memory)."""
+CROP_EDGE = 0.005
+"""Faces longer than this (a fraction of the width) that the crop box's boundary cuts are clipped exactly."""
 NEIGHBOURS = 8
 """Nearest face centroids tried first per size class."""
 MAX_SIZE_CLASSES = 12
@@ -68,25 +76,6 @@ MAX_SIZE_CLASSES = 12
 class SurfaceSamples:
     points: np.ndarray  # [n, 3]
     colors: Optional[np.ndarray]  # [n, 3] rgb in [0, 1]; None for a mesh without colors
-
-
-@dataclass
-class CropBox:
-    """The gt's oriented bounding box enlarged by a margin; `box_from_world` centers and aligns it."""
-
-    box_from_world: np.ndarray  # [4, 4]
-    half_extents: np.ndarray  # [3]
-    margin: float
-
-    def contains(self, points: np.ndarray) -> np.ndarray:  # [n, 3] -> [n] bool
-        local = points @ self.box_from_world[:3, :3].T + self.box_from_world[:3, 3]
-        return np.all(np.abs(local) <= self.half_extents, axis=1)
-
-    def to_json(self) -> dict:
-        world_from_box = np.linalg.inv(self.box_from_world)
-        return {"region": "gt oriented bounding box + margin", "margin": self.margin,
-                "center": world_from_box[:3, 3].tolist(), "axes": world_from_box[:3, :3].T.tolist(),
-                "half_extents": self.half_extents.tolist()}
 
 
 class SurfaceIndex:
@@ -212,20 +201,6 @@ def barycentric(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
     return weights / np.maximum(weights.sum(axis=1, keepdims=True), 1e-12)
 
 
-def oriented_box(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """The mesh's oriented bounding box: box_from_world [4, 4] and extents [3]."""
-    box_from_world, extents = trimesh.bounds.oriented_bounds(mesh)
-    return np.asarray(box_from_world, dtype=np.float64), np.asarray(extents, dtype=np.float64)
-
-
-def crop_mesh(mesh: trimesh.Trimesh, crop: CropBox) -> trimesh.Trimesh:
-    """The faces whose centroid lies in the crop region; a CpastUserError when none does."""
-    inside = crop.contains(mesh.triangles_center)  # [f]
-    if not inside.any():
-        raise CpastUserError("no predicted face inside the ground truth's region: are both meshes in one frame?")
-    return mesh if inside.all() else mesh.submesh([np.flatnonzero(inside)], append=True)
-
-
 def read_scene_width(scene_json: Path) -> float:
     """building_width from a synthetic scene's scene.json."""
     try:
@@ -321,14 +296,16 @@ def evaluate_meshes(
     pred: trimesh.Trimesh, gt: trimesh.Trimesh, thresholds: Optional[Sequence[float]] = None,
     relative_thresholds: Sequence[float] = (0.005, 0.01, 0.02), width: Optional[float] = None,
     width_source: str = "--width", num_samples: int = 100_000, crop_margin: Optional[float] = 0.05,
+    eval_box: Optional[dict] = None, eval_box_source: str = "evaluation box",
     auc_max: Optional[float] = None, auc_steps: int = 100, colored_threshold: float = COLORED_THRESHOLD, seed: int = 0,
 ) -> dict:
     """All scores as a JSON-ready dict. `thresholds` in world units override `relative_thresholds`
     (fractions of the width); `crop_margin` is a fraction of the width, None to not crop;
-    `width_source` says where a given `width` came from."""
-    box_from_world, extents = oriented_box(gt)
+    `eval_box` (crop_region's JSON form) replaces the gt's oriented bounding box as the region;
+    `width_source` and `eval_box_source` say where they came from."""
     if width is None:
-        width, width_source = float(extents.max()), "largest extent of the gt oriented bounding box"
+        width = float(trimesh.bounds.oriented_bounds(gt)[1].max())
+        width_source = "largest extent of the gt oriented bounding box"
     threshold_values = resolve_thresholds(thresholds, relative_thresholds, width)  # [k]
     largest = float(threshold_values.max())
     auc_max = largest if auc_max is None else float(auc_max)
@@ -336,19 +313,22 @@ def evaluate_meshes(
 
     crop = None
     if crop_margin is not None:
-        crop = CropBox(box_from_world, extents / 2 + crop_margin * width, crop_margin * width)
-    pred_cropped = pred if crop is None else crop_mesh(pred, crop)
-    gt_samples = sample_surface(gt, num_samples, seed)
-    pred_samples = sample_surface(pred_cropped, num_samples, seed)
+        margin = crop_margin * width
+        crop = CropBox.around(gt, margin) if eval_box is None else CropBox.from_json(eval_box, margin, f"{eval_box_source} + margin")
+    pred_kept = pred if crop is None else crop_mesh(pred, crop, CROP_EDGE * width, "predicted")
+    gt_kept = gt if crop is None else crop_mesh(gt, crop, CROP_EDGE * width, "ground-truth")
+    gt_samples = sample_surface(gt_kept, num_samples, seed)
+    pred_samples = sample_surface(pred_kept, num_samples, seed)
     pred_distances, _, _ = SurfaceIndex(gt).closest_points(pred_samples.points, cap)  # [n]
-    gt_distances, pred_faces, pred_points = SurfaceIndex(pred_cropped).closest_points(gt_samples.points, cap)  # [m]
+    gt_distances, pred_faces, pred_points = SurfaceIndex(pred).closest_points(gt_samples.points, cap)  # [m]
 
     precision, recall, f1 = precision_recall_f1(pred_distances, gt_distances, threshold_values)
     matched = gt_distances <= largest  # [m]
     matched_faces = pred_faces[matched]
-    weights = barycentric(pred_cropped.triangles[matched_faces], pred_points[matched])  # [k, 3]
-    pred_colors = colors_at(pred_cropped, matched_faces, weights)
+    weights = barycentric(pred.triangles[matched_faces], pred_points[matched])  # [k, 3]
+    pred_colors = colors_at(pred, matched_faces, weights)
     auc = threshold_auc(pred_distances, gt_distances, auc_max, auc_steps)
+    kept = {"pred_area_kept": float(pred_kept.area / pred.area), "gt_area_kept": float(gt_kept.area / gt.area)}
     return {
         "thresholds": threshold_values.tolist(),
         "relative_thresholds": None if thresholds is not None else [float(t) for t in relative_thresholds],
@@ -356,6 +336,6 @@ def evaluate_meshes(
         "precision": precision.tolist(), "recall": recall.tolist(), "f1": f1.tolist(),
         "auc": {**auc, "t_max": auc_max, "steps": auc_steps},
         "num_samples": num_samples,
-        "crop": None if crop is None else {**crop.to_json(), "pred_area_kept": float(pred_cropped.area / pred.area)},
+        "crop": None if crop is None else {**crop.to_json(), **kept},
         "color": color_scores(gt_samples.colors, pred_colors, matched, largest, colored_threshold),
     }

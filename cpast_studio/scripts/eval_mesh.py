@@ -1,4 +1,4 @@
-"""ns-eval-mesh --pred mesh.ply --gt gt.ply [--scene-json scene.json] [--output-path metrics.json]"""
+"""ns-eval-mesh --pred mesh.ply --gt gt.ply [--scene-json scene.json] [--eval-box box.json] [--output-path metrics.json]"""
 
 from __future__ import annotations
 
@@ -16,8 +16,9 @@ from cpast_studio.utils.errors import CpastUserError
 class EvalMesh:
     """Score a predicted mesh against a ground-truth mesh in the same frame (NeuralRecon-W style).
 
-    Predicted faces outside the gt's oriented bounding box enlarged by crop-margin x width are
-    dropped; both surfaces are sampled uniformly (area-weighted, fixed seed). Precision(t): % of
+    Both meshes are cropped to the evaluation box (the scene's, as NeuralRecon-W's per-scene box;
+    else the gt's oriented bounding box) enlarged by crop-margin x width, then sampled uniformly
+    (area-weighted, fixed seed). Precision(t): % of
     predicted samples within t of the gt surface; recall(t): % of gt samples within t of the
     predicted surface (exact point-to-triangle distances); F1 = 2PR/(P+R). AUC: area under each
     curve over [0, auc-max] / auc-max, in %, by the midpoint rule: the mean of the curve at the
@@ -37,13 +38,16 @@ class EvalMesh:
     width: Optional[float] = None
     """Building width in world units; overrides --scene-json."""
     scene_json: Optional[Path] = None
-    """A synthetic scene's scene.json whose building_width to use (else: largest gt OBB extent)."""
+    """A synthetic scene's scene.json whose building_width (else: largest gt OBB extent) and eval_box to use."""
+    eval_box: Optional[Path] = None
+    """JSON of the region to score, {"center": [3], "axes": [3, 3] (rows), "half_extents": [3]} in world
+    units (or a scene.json with an "eval_box"); overrides --scene-json's; else the gt's oriented bounding box."""
     num_samples: int = 100_000
     """Points sampled on each mesh."""
     crop_margin: float = 0.05
-    """Margin around the gt's oriented bounding box, as a fraction of the width."""
+    """Margin around the evaluation box, as a fraction of the width (some ground around the building)."""
     crop: bool = True
-    """Drop predicted samples outside the crop region (--no-crop keeps all)."""
+    """Score only the surface inside the evaluation box (--no-crop scores both meshes whole)."""
     auc_max: Optional[float] = None
     """Upper end of the AUC range in world units; the largest threshold by default."""
     auc_steps: int = 100
@@ -56,6 +60,7 @@ class EvalMesh:
     """Where to write the JSON; <pred stem>_metrics.json next to the prediction by default."""
 
     def main(self) -> None:
+        from cpast_studio.evaluation.crop_region import read_eval_box
         from cpast_studio.evaluation.mesh_metrics import evaluate_meshes, load_mesh, read_scene_width
 
         self.check_flags()
@@ -63,10 +68,15 @@ class EvalMesh:
         width, width_source = self.width, "--width"
         if width is None and self.scene_json is not None:
             width, width_source = read_scene_width(self.scene_json), str(self.scene_json)
+        box_file = self.eval_box or self.scene_json
+        eval_box = None if box_file is None else read_eval_box(box_file)
+        if self.eval_box is not None and eval_box is None:
+            raise CpastUserError(f"{self.eval_box}: no evaluation box (center, axes, half_extents) in it")
         metrics = evaluate_meshes(
             pred, gt, thresholds=self.thresholds, relative_thresholds=self.relative_thresholds, width=width,
             width_source=width_source, num_samples=self.num_samples,
-            crop_margin=self.crop_margin if self.crop else None, auc_max=self.auc_max, auc_steps=self.auc_steps,
+            crop_margin=self.crop_margin if self.crop else None, eval_box=eval_box,
+            eval_box_source=f"evaluation box of {box_file}", auc_max=self.auc_max, auc_steps=self.auc_steps,
             colored_threshold=self.colored_threshold, seed=self.seed,
         )
         metrics = {"pred": str(self.pred), "gt": str(self.gt), **metrics}
@@ -100,7 +110,8 @@ def format_report(metrics: dict) -> str:
     """The metrics dict of evaluate_meshes as a readable table."""
     width, crop = metrics["width"], metrics["crop"]
     relative = metrics["relative_thresholds"] or [None] * len(metrics["thresholds"])
-    kept = "not cropped" if crop is None else f"{100 * crop['pred_area_kept']:.1f}% of the predicted area kept"
+    kept = "not cropped" if crop is None else (f"cropped to the {crop['region']}: {100 * crop['pred_area_kept']:.1f}% "
+                                               f"of the predicted and {100 * crop['gt_area_kept']:.1f}% of the gt area kept")
     lines = [
         f"pred {metrics['pred']}  vs  gt {metrics['gt']}",
         f"width {width['value']:.4g} ({width['source']}); {metrics['num_samples']} samples per mesh; {kept}",

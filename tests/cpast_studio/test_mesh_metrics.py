@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from cpast_studio.evaluation.crop_region import CropBox, crop_mesh, read_eval_box
 from cpast_studio.evaluation.mesh_metrics import SurfaceIndex, evaluate_meshes, load_mesh, threshold_auc
 from cpast_studio.utils.errors import CpastUserError
 
@@ -94,6 +95,64 @@ def test_geometry_outside_the_crop_region_does_not_lower_precision():
     assert uncropped["precision"][0] < 95
 
 
+def ground(half, z=0.0, subdivisions=0, up=True):
+    """A square of side 2 * half at height z, facing up (or down), of 2 triangles times 4^subdivisions."""
+    corners = np.array([[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]])
+    faces = [[0, 1, 2], [0, 2, 3]] if up else [[0, 2, 1], [0, 3, 2]]
+    mesh = trimesh.Trimesh(corners, faces, process=False)
+    for _ in range(subdivisions):
+        mesh = mesh.subdivide()
+    return mesh
+
+
+def building_on_ground(ground_half, subdivisions):
+    """A 2 x 2 x 2 box standing on a ground square at z = 0."""
+    return trimesh.util.concatenate([box().apply_translation((0, 0, 1)), ground(ground_half, 0.0, subdivisions)])
+
+
+BUILDING_BOX = {"center": [0.0, 0.0, 1.0], "axes": np.eye(3).tolist(), "half_extents": [1.0, 1.0, 1.0]}
+
+
+def test_the_evaluation_box_scores_the_building_and_the_ground_next_to_it():
+    """The gt's ground is 2 triangles 40 wide; the prediction has the ground near the building and,
+    as a NeuS ground slab does, an underside below it: the box (plus its margin) scores neither the
+    far ground nor the underside, and cuts the gt's large triangles at its boundary exactly."""
+    gt = building_on_ground(20.0, subdivisions=0)
+    pred = trimesh.util.concatenate([building_on_ground(3.0, subdivisions=4), ground(3.0, -1.0, 4, up=False)])
+    boxed = evaluate_meshes(pred, gt, thresholds=(0.05,), width=2.0, num_samples=SAMPLES, eval_box=BUILDING_BOX)
+    assert boxed["precision"][0] > 99 and boxed["recall"][0] > 99
+    margin = 0.05 * 2.0
+    kept_ground = (2 + 2 * margin) ** 2
+    assert boxed["crop"]["gt_area_kept"] == pytest.approx((24 + kept_ground) / (24 + 40 ** 2), rel=1e-9)
+    oriented = evaluate_meshes(pred, gt, thresholds=(0.05,), width=2.0, num_samples=SAMPLES)
+    assert oriented["recall"][0] < 5  # the far ground, which the prediction lacks, dominates the gt
+
+
+def test_clipped_faces_keep_interpolated_vertex_colors():
+    square = ground(1.0)
+    red = np.interp(square.vertices[:, 0], [-1, 1], [0, 200])  # red grows with x
+    square = recolored(square, np.c_[red, np.zeros((4, 2)), np.full(4, 255)].astype(np.uint8))
+    region = CropBox.from_json({"center": [0.5, 0, 0], "axes": np.eye(3).tolist(), "half_extents": [0.25, 2, 1]},
+                               margin=0.0, source="test")
+    cut = crop_mesh(square, region, max_edge=0.1, name="test")
+    assert cut.area == pytest.approx(0.5 * 2)
+    assert cut.vertices[:, 0].min() == pytest.approx(0.25) and cut.vertices[:, 0].max() == pytest.approx(0.75)
+    expected = np.interp(cut.vertices[:, 0], [-1, 1], [0, 200])
+    np.testing.assert_allclose(cut.visual.vertex_colors[:, 0], expected, atol=1)
+
+
+def test_a_bad_evaluation_box_is_a_user_error(tmp_path):
+    path = tmp_path / "box.json"
+    path.write_text(json.dumps({**BUILDING_BOX, "axes": [[1, 0, 0], [1, 1, 0], [0, 0, 1]]}))
+    with pytest.raises(CpastUserError, match="box.json.*orthonormal"):
+        read_eval_box(path)
+    path.write_text(json.dumps({"eval_box": {"center": [0, 0, 0]}}))
+    with pytest.raises(CpastUserError, match="box.json.*half_extents"):
+        read_eval_box(path)
+    path.write_text(json.dumps({"building_width": 3.0}))
+    assert read_eval_box(path) is None  # a scene.json without a box: the gt's oriented box is used
+
+
 def test_auc_is_the_mean_over_interval_midpoints():
     # midpoints .125, .375, .625, .875 -> precision 0, 0, 100, 100 and recall 0, 100, 100, 100
     pred_distances, gt_distances = np.full(10, 0.5), np.full(10, 0.25)
@@ -146,6 +205,16 @@ def test_cli_writes_parsable_json_and_reports_missing_files(tmp_path):
     metrics = json.loads(output.read_text())
     assert metrics["f1"] == [100.0] * 3 and metrics["color"]["all"]["error"] < 1e-9
     assert "precision" in result.stdout
+
+    box_path = tmp_path / "box.json"
+    box_path.write_text(json.dumps(BUILDING_BOX))
+    building_on_ground(20.0, 0).export(gt_path)
+    building_on_ground(3.0, 4).export(pred_path)
+    result = run_cli("--pred", pred_path, "--gt", gt_path, "--eval-box", box_path, "--width", 2, "--output-path", output)
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads(output.read_text())
+    assert metrics["crop"]["region"] == f"evaluation box of {box_path} + margin" and min(metrics["recall"]) > 99
+    assert "evaluation box" in result.stdout
 
     missing = tmp_path / "nowhere.ply"
     result = run_cli("--pred", missing, "--gt", gt_path)
