@@ -41,12 +41,14 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     config = with_cpast_losses(neus_w_fast_trainer_config("cpast-fast", max_steps=1200))
     # A stronger pull than the paper's 0.1 for a short run on a hash grid: on the demo at 600
     # steps, F1 at 1% of the width 22.4 -> 30.9 (0.5) and 31.1 (1.0) (the same earlier scoring).
+    # In the evaluation box at 1200 steps, 1.0 against 0.5: 79.2 against 73.9 on the demo, but
+    # 59.4 against 63.3 on the chapel, and the dome's ratio 0.35 against 0.32 (one run each).
     config.pipeline.model.geometry_loss_mult = 0.5
     # Points drawn from all the batch's images, not one: with the paper's one-image draw the
-    # surface swelled mid-run (F1 at 1% of the width dipped to 17 at step 400); with this one
-    # F1 climbs steadily (benchmarks/speed.py). On the quick start: F1 67.4 against 60.6, the
-    # dome's chromaticity error / a gray mesh's 0.35 against 0.70 (both with color_ray_share 0.25,
-    # one run each).
+    # surface swelled mid-run (F1 at 1% of the width dipped to 17 at step 400, earlier scoring);
+    # with this one F1 climbs steadily (benchmarks/speed.py). On the quick start: F1 67.4 against
+    # 60.6, the dome's chromaticity error / a gray mesh's 0.35 against 0.70 (both with
+    # color_ray_share 0.25, one run each).
     config.pipeline.model.geometry_loss_points_from = "batch"
     return config
 

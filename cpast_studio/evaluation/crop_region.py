@@ -91,13 +91,12 @@ def crop_mesh(mesh: trimesh.Trimesh, crop: CropBox, max_edge: float, name: str) 
     longest_edges = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2).max(axis=1)  # [f]
     clipped = crop.may_cut(triangles) & (longest_edges > max_edge)  # [f]
     inside = crop.contains(mesh.triangles_center) & ~clipped  # [f]
-    if not inside.any() and not clipped.any():
-        raise CpastUserError(f"no {name} face inside the evaluated region: are both meshes in one frame?")
     if inside.all():
         return mesh
-    kept = mesh.submesh([np.flatnonzero(inside)], append=True) if inside.any() else None
-    pieces = clip_faces(mesh, np.flatnonzero(clipped), crop) if clipped.any() else None
-    parts = [m for m in (kept, pieces) if m is not None and len(m.faces)]
+    parts = [mesh.submesh([np.flatnonzero(inside)], append=True)] if inside.any() else []
+    if clipped.any():
+        parts.append(clip_faces(mesh, np.flatnonzero(clipped), crop))
+    parts = [part for part in parts if len(part.faces)]
     if not parts:
         raise CpastUserError(f"no {name} face inside the evaluated region: are both meshes in one frame?")
     return parts[0] if len(parts) == 1 else _concatenate(parts)
