@@ -33,7 +33,7 @@ def with_cpast_losses(config: TrainerConfig) -> TrainerConfig:
 
 
 def cpast_fast_trainer_config() -> TrainerConfig:
-    # 1200 steps (6-8 minutes with the mesh on 2 cores: inside the 10-minute budget even on a slow
+    # 1200 steps (7-9 minutes with the mesh on 2 cores: inside the 10-minute budget even on a slow
     # day, which 1500 at 9.2 minutes was not by much): on the demo, F1 at 1% of the width and the
     # dome's chromaticity error / a gray mesh's went 30.9, 0.59 (600 steps) -> 31.6, 0.46 (1000)
     # -> 31.4, 0.40 (1200) -> 32.1, 0.41 (1500), one run each, against the whole ground truth of

@@ -99,23 +99,23 @@ def crop_mesh(mesh: trimesh.Trimesh, crop: CropBox, max_edge: float, name: str) 
     parts = [part for part in parts if len(part.faces)]
     if not parts:
         raise CpastUserError(f"no {name} face inside the evaluated region: are both meshes in one frame?")
-    return parts[0] if len(parts) == 1 else _concatenate(parts)
+    return parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
 
 
 def clip_faces(mesh: trimesh.Trimesh, face_ids: np.ndarray, crop: CropBox) -> trimesh.Trimesh:
     """The parts of faces `face_ids` inside the crop box (Sutherland-Hodgman against its six
     planes, fan-triangulated), with vertex colors interpolated or face colors kept."""
     kind = mesh.visual.kind
-    vertices, faces, colors = [], [], []
+    vertices, faces, colors, count = [], [], [], 0
     for face in face_ids:
         corners = mesh.vertices[mesh.faces[face]]  # [3, 3]
         attributes = corners if kind != "vertex" else np.c_[corners, mesh.visual.vertex_colors[mesh.faces[face]]]
         polygon = _clip_polygon(attributes, crop)  # [n, 3 (+4)]
         if polygon is None:
             continue
-        start = sum(len(v) for v in vertices)
         vertices.append(polygon)
-        faces.extend([start, start + i, start + i + 1] for i in range(1, len(polygon) - 1))
+        faces.extend([count, count + i, count + i + 1] for i in range(1, len(polygon) - 1))
+        count += len(polygon)
         if kind == "face":
             colors.extend([mesh.visual.face_colors[face]] * (len(polygon) - 2))
     if not vertices:
@@ -145,15 +145,3 @@ def _clip_polygon(polygon: np.ndarray, crop: CropBox) -> Optional[np.ndarray]:
             polygon = np.asarray(kept)
     return polygon
 
-
-def _concatenate(meshes: list) -> trimesh.Trimesh:
-    """One mesh of several, their vertex or face colors kept when all have the same kind."""
-    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
-    vertices = np.concatenate([m.vertices for m in meshes])
-    faces = np.concatenate([m.faces + offset for m, offset in zip(meshes, offsets)])
-    kinds = {m.visual.kind for m in meshes}
-    if kinds == {"vertex"}:
-        return trimesh.Trimesh(vertices, faces, vertex_colors=np.concatenate([m.visual.vertex_colors for m in meshes]), process=False)
-    if kinds == {"face"}:
-        return trimesh.Trimesh(vertices, faces, face_colors=np.concatenate([m.visual.face_colors for m in meshes]), process=False)
-    return trimesh.Trimesh(vertices, faces, process=False)
