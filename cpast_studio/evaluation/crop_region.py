@@ -29,9 +29,8 @@ class CropBox:
     source: str  # what the box is, for the report
 
     @classmethod
-    def around(cls, mesh: trimesh.Trimesh, margin: float) -> "CropBox":
-        """The mesh's oriented bounding box enlarged by `margin`."""
-        box_from_world, extents = trimesh.bounds.oriented_bounds(mesh)
+    def around(cls, box_from_world: np.ndarray, extents: np.ndarray, margin: float) -> "CropBox":
+        """The gt's oriented bounding box (trimesh.bounds.oriented_bounds) enlarged by `margin`."""
         return cls(np.asarray(box_from_world, dtype=np.float64), np.asarray(extents) / 2 + margin, margin,
                    "gt oriented bounding box + margin")
 

@@ -303,9 +303,9 @@ def evaluate_meshes(
     (fractions of the width); `crop_margin` is a fraction of the width, None to not crop;
     `eval_box` (crop_region's JSON form) replaces the gt's oriented bounding box as the region;
     `width_source` and `eval_box_source` say where they came from."""
+    oriented = trimesh.bounds.oriented_bounds(gt) if width is None or eval_box is None else None  # ([4, 4], [3])
     if width is None:
-        width = float(trimesh.bounds.oriented_bounds(gt)[1].max())
-        width_source = "largest extent of the gt oriented bounding box"
+        width, width_source = float(oriented[1].max()), "largest extent of the gt oriented bounding box"
     threshold_values = resolve_thresholds(thresholds, relative_thresholds, width)  # [k]
     largest = float(threshold_values.max())
     auc_max = largest if auc_max is None else float(auc_max)
@@ -314,7 +314,7 @@ def evaluate_meshes(
     crop = None
     if crop_margin is not None:
         margin = crop_margin * width
-        crop = CropBox.around(gt, margin) if eval_box is None else CropBox.from_json(eval_box, margin, f"{eval_box_source} + margin")
+        crop = CropBox.around(*oriented, margin) if eval_box is None else CropBox.from_json(eval_box, margin, f"{eval_box_source} + margin")
     pred_kept = pred if crop is None else crop_mesh(pred, crop, CROP_EDGE * width, "predicted")
     gt_kept = gt if crop is None else crop_mesh(gt, crop, CROP_EDGE * width, "ground-truth")
     gt_samples = sample_surface(gt_kept, num_samples, seed)
