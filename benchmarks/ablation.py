@@ -1,5 +1,6 @@
 """Ablation of the paper's two losses (its Table: baseline, + color loss, + sparse geo,
-+ dense geo, ours) on generated scenes, at 10 views and at all views, 90% of them gray.
++ dense geo, ours) and of cpast-fast's free-space loss (ours without it) on generated scenes,
+at 10 views and at all views, 90% of them gray.
 
     python benchmarks/ablation.py                       # demo scene + chapel, both regimes
     python benchmarks/ablation.py --scenes theater --steps 300
@@ -7,7 +8,7 @@
     python benchmarks/ablation.py --rescore     # score the last run's meshes again (new ground truth)
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
-(`cpast-fast` is the last row; the geometry losses use its lambda), extracts its mesh, and
+(`cpast-fast` is the last row; the geometry losses use its lambda and draw), extracts its mesh, and
 scores it against the scene's ground truth as `ns-eval-mesh --scene-json` does: both meshes
 cropped to the scene's evaluation box (the building from the ground to its top, plus 5% of its
 width), thresholds as fractions of the building's width. Writes, under
@@ -32,12 +33,13 @@ import trimesh
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
-SETTINGS = {  # name -> (color loss, geometry loss), the rows of the paper's ablation table
-    "Baseline": ("rgb", "none"),
-    "+ Color loss": ("luminance", "none"),
-    "+ Sparse geo": ("rgb", "sparse"),
-    "+ Dense geo": ("rgb", "dense"),
-    "Ours (cpast-fast)": ("luminance", "dense"),
+SETTINGS = {  # name -> (color loss, geometry loss, free-space loss): the paper's ablation table, and what the free-space loss adds
+    "Baseline": ("rgb", "none", False),
+    "+ Color loss": ("luminance", "none", False),
+    "+ Sparse geo": ("rgb", "sparse", False),
+    "+ Dense geo": ("rgb", "dense", False),
+    "Ours without free space": ("luminance", "dense", False),
+    "Ours (cpast-fast)": ("luminance", "dense", True),
 }
 RELATIVE_THRESHOLDS = (0.005, 0.01, 0.02)  # low / medium / high, fractions of the building width
 
@@ -65,7 +67,7 @@ def ten_view_subset(scene: dict) -> list:
     return picks + [color[0]]
 
 
-def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, steps: int, train_names: list) -> Path:
+def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, free_space: bool, steps: int, train_names: list) -> Path:
     from cpast_method.cpast_methods import with_color_appearance_loss
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import train
@@ -77,6 +79,8 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     cpast_fast_model = discover_methods()["cpast-fast"].config.pipeline.model
     config.pipeline.model.geometry_loss_mult = cpast_fast_model.geometry_loss_mult  # its lambda
     config.pipeline.model.geometry_loss_points_from = cpast_fast_model.geometry_loss_points_from  # and its draw
+    if free_space:  # and its free-space loss
+        config.pipeline.model.free_space_loss_mult = cpast_fast_model.free_space_loss_mult
     if color_loss == "luminance":  # the color appearance embedding loss, as cpast-fast has it
         with_color_appearance_loss(config)
     config.pipeline.datamanager.dataparser.train_image_names = train_names

@@ -23,6 +23,10 @@ qualify.)"""
 
 MIN_POINTS_FOR_CENTER = 10
 
+FAR_OUT_FENCE = 3.0
+"""Points farther from the center than Q3 + 3 IQR of the distances (Tukey's far-out fence) are
+outliers (background, mismatches) whatever their share; a spire or a tower stays inside it."""
+
 
 @dataclass
 class Normalization:
@@ -66,8 +70,9 @@ def compute_normalization(
     source: str = "",
 ) -> Normalization:
     """Center: per-axis median of the well-triangulated points (a median ignores any share of
-    outliers below 50%). Radius: `radius_percentile` of their distances to the center, times
-    `radius_margin`. Overrides are in COLMAP world units and used as given."""
+    outliers below 50%). Radius: `radius_percentile` of their distances to the center, those
+    beyond the far-out fence left out, times `radius_margin`. Overrides are in COLMAP world
+    units and used as given."""
     if len(points) == 0:
         raise CpastUserError(f"{source}: the COLMAP model has no 3D points; cannot place the scene.")
     reliable = points[track_lengths >= MIN_TRACK_LENGTH_FOR_CENTER]
@@ -78,11 +83,16 @@ def compute_normalization(
         radius = float(radius_override)
     else:
         distances = np.linalg.norm(reliable - center, axis=1)
-        radius = float(np.quantile(distances, radius_percentile)) * radius_margin
+        radius = float(np.quantile(within_far_out_fence(distances), radius_percentile)) * radius_margin
     if not np.isfinite(radius) or radius <= 0.0 or not np.all(np.isfinite(center)):
         raise CpastUserError(f"{source}: the 3D points give a degenerate scene size (radius {radius}); set scene_radius.")
     rotation = up_to_z_rotation(camera_to_worlds) if orient_up else np.eye(3)
     return Normalization(rotation, center, radius)
+
+
+def within_far_out_fence(distances: np.ndarray) -> np.ndarray:  # [n] -> [k]
+    first_quartile, third_quartile = np.quantile(distances, [0.25, 0.75])
+    return distances[distances <= third_quartile + FAR_OUT_FENCE * (third_quartile - first_quartile)]
 
 
 def up_to_z_rotation(camera_to_worlds: np.ndarray) -> np.ndarray:  # [n, 3, 4] -> [3, 3]

@@ -50,6 +50,12 @@ def cpast_fast_trainer_config() -> TrainerConfig:
     # 60.6, the dome's chromaticity error / a gray mesh's 0.35 against 0.70 (both with
     # color_ray_share 0.25, one run each).
     config.pipeline.model.geometry_loss_points_from = "batch"
+    # The free-space loss (not in the paper): the SDF kept positive between each camera and the
+    # points it sees, so the photometric loss cannot fill space in front of them (the demo's
+    # porch, the chapel's nave roof). F1 at 1% of the width, 1200 steps, one run each: demo 77.2 ->
+    # 81.8 (0.25), 79.1 (0.5), 78.8 (1.0); chapel 67.0 -> 81.2 (0.25), 81.0 (0.5). Stronger pulls
+    # leave surface inside the building; the dome's ratio goes 0.35 -> 0.36.
+    config.pipeline.model.free_space_loss_mult = 0.25
     return config
 
 

@@ -17,6 +17,27 @@ from torch import Tensor, nn
 from cpast_studio.data.point_cloud import VisiblePointCloud
 
 
+def draw_observations(
+    offsets: Tensor,  # [num_images + 1], CSR offsets into point_indices
+    point_indices: Tensor,  # [num_observations]
+    image_indices: Tensor,  # [num_rays], the batch's images
+    num_draws: int,
+    points_from: Literal["one-image", "batch"],
+) -> Tuple[Tensor, Tensor, Tensor]:  # point ids [num_draws], their images [num_draws], valid [num_draws]
+    """Draws (with replacement) of (point, image that sees it): all from one random image of the
+    batch, or each from a random ray's image. `valid` is False where the image sees no point.
+    Everything stays on the device: no value is read back to the host."""
+    device = offsets.device
+    # [1]-shaped indices, not 0-d: indexing with a 0-d tensor reads its value on the host
+    num_images_drawn = 1 if points_from == "one-image" else num_draws
+    images = image_indices.to(device)[torch.randint(len(image_indices), (num_images_drawn,), device=device)]
+    first, end = offsets[images], offsets[images + 1]  # [1] or [num_draws]
+    # float64: exact enough for any count of points an image sees
+    draws = first + (torch.rand(num_draws, device=device, dtype=torch.float64) * (end - first)).long()
+    draws = torch.minimum(draws, (end - 1).clamp(min=0))  # in range even for an image that sees nothing
+    return point_indices[draws], images.expand(num_draws), (end > first).expand(num_draws)
+
+
 class PointCloudSDFLoss(nn.Module):
     """Pulls the zero level set onto the points seen by a random image of the batch (the paper),
     or, with `points_from="batch"`, by the images of the batch's rays: each draw takes a random
@@ -52,15 +73,8 @@ class PointCloudSDFLoss(nn.Module):
         """num_points draws, with replacement, of points visible from one random image of the
         batch (or from each draw's random ray's image), and whether each draw's image sees any
         point (if not, that draw means nothing)."""
-        device = self.positions.device
-        # [1]-shaped indices, not 0-d: indexing with a 0-d tensor reads its value on the host
-        num_images_drawn = 1 if self.points_from == "one-image" else self.num_points
-        images = image_indices.to(device)[torch.randint(len(image_indices), (num_images_drawn,), device=device)]
-        first, end = self.offsets[images], self.offsets[images + 1]  # [1] or [num_points]
-        # float64: exact enough for any count of points an image sees
-        draws = first + (torch.rand(self.num_points, device=device, dtype=torch.float64) * (end - first)).long()
-        draws = torch.minimum(draws, (end - 1).clamp(min=0))  # in range even for an image that sees nothing
-        return self.positions[self.point_indices[draws]], (end > first).expand(self.num_points)
+        point_ids, _, valid = draw_observations(self.offsets, self.point_indices, image_indices, self.num_points, self.points_from)
+        return self.positions[point_ids], valid
 
     def forward(self, sdf_fn: Callable[[Tensor], Tensor], image_indices: Tensor) -> Tensor:
         if self.point_indices.numel() == 0:

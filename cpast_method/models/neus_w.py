@@ -12,6 +12,7 @@ from cpast_method.fields.background_field import BackgroundField, background_dis
 from cpast_method.fields.sdf_field import SDFField
 from cpast_method.losses.color_loss import color_loss
 from cpast_method.losses.eikonal_loss import eikonal_loss
+from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_method.model_components.neus_rendering import neus_alphas, weights_from_alphas
 from cpast_method.model_components.neus_sampler import NeuSSampler
@@ -24,6 +25,7 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes, TrainingCallbackLocation
 from cpast_studio.fields.base_field import FieldHeadNames
 from cpast_studio.models.base_model import Model
+from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.image_metrics import psnr
 
 
@@ -55,6 +57,7 @@ class NeuSWModel(Model):
         self.cos_anneal_ratio = 1.0 if config.cos_anneal_end == 0 else 0.0
         self._warn_if_no_dense_points()
         self.geometry_loss = self._build_geometry_loss()
+        self.free_space_loss = self._build_free_space_loss()
         self.occupancy_grid = self._build_occupancy_grid()
 
     def _point_cloud(self, kind: str):
@@ -77,6 +80,18 @@ class NeuSWModel(Model):
         return PointCloudSDFLoss(
             points, self.config.geometry_loss_mult, self.config.geometry_loss_num_points, self.config.geometry_loss_learnable,
             self.config.geometry_loss_points_from,
+        )
+
+    def _build_free_space_loss(self) -> Optional[FreeSpaceSDFLoss]:
+        if self.config.free_space_loss_mult <= 0:
+            return None
+        if self.config.geometry_loss == "none":
+            raise CpastUserError("--pipeline.model.free-space-loss-mult needs --pipeline.model.geometry-loss sparse or dense: "
+                                 "it carves space in front of those points")
+        return FreeSpaceSDFLoss(
+            self._point_cloud(self.config.geometry_loss), self.metadata[MetadataKey.CAMERA_CENTERS],
+            self.config.free_space_loss_mult, self.config.free_space_loss_num_samples, self.config.free_space_loss_margin,
+            self.scene_box.sphere_radius, self.config.geometry_loss_points_from,
         )
 
     def _build_occupancy_grid(self) -> Optional[OccupancyGrid]:
@@ -203,6 +218,8 @@ class NeuSWModel(Model):
             losses["interlevel_loss"] = self.config.interlevel_loss_mult * outputs[OutputKey.INTERLEVEL_LOSS]
         if self.training and self.geometry_loss is not None:
             losses["geometry_loss"] = self.geometry_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
+        if self.training and self.free_space_loss is not None:
+            losses["free_space_loss"] = self.free_space_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
         return losses
 
     def get_image_metrics_and_images(self, outputs, batch) -> Tuple[Dict[str, float], Dict[str, Tensor]]:

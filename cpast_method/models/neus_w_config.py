@@ -64,6 +64,14 @@ class NeuSWModelConfig(ModelConfig):
     geometry_loss_points_from: Literal["one-image", "batch"] = "one-image"
     """Where the geometry loss draws its points: from one random image of the batch (the paper),
     or for each draw from a random ray's image (the whole scene is pulled at every step)."""
+    free_space_loss_mult: float = 0.0
+    """Weight of the free-space loss (not in the paper; 0: off): the SDF kept positive between each
+    camera and the geometry loss's points it sees (needs geometry-loss sparse or dense)."""
+    free_space_loss_num_samples: int = 4096
+    """Positions drawn per step on camera-to-point segments (SDF only, no gradient of it: cheap)."""
+    free_space_loss_margin: float = 0.02
+    """Distance from the point, in scene units (sphere radius 1), where the segment stops: above
+    the points' noise, so the surface they lie on is not carved."""
     geometry_loss_learnable: bool = False
     """Learn lambda (uncertainty weighting, starting at geometry-loss-mult) instead of keeping it fixed."""
     cos_anneal_end: int = 50000

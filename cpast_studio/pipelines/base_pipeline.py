@@ -7,6 +7,7 @@ from typing import Dict, List, Tuple
 import torch
 from torch import Tensor, nn
 
+from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.engine.callbacks import TrainingCallback, TrainingCallbackAttributes
 from cpast_studio.pipelines.base_pipeline_config import VanillaPipelineConfig
 
@@ -20,7 +21,7 @@ class VanillaPipeline(nn.Module):
         self._model = config.model.setup(
             scene_box=outputs.scene_box,
             num_train_data=len(outputs.image_filenames),
-            metadata=outputs.metadata,
+            metadata={MetadataKey.CAMERA_CENTERS: outputs.cameras.camera_to_worlds[:, :, 3], **outputs.metadata},
         )
         self._model.to(device)
 

@@ -44,6 +44,18 @@ def test_normalization_ignores_two_percent_far_outliers(tmp_path):
     assert inside.mean() > 0.99
 
 
+def test_the_sphere_holds_a_tower_of_few_points_but_not_far_outliers(tmp_path):
+    rng = np.random.default_rng(0)
+    directions = rng.normal(size=(940, 3))
+    body = CENTER + directions / np.linalg.norm(directions, axis=1, keepdims=True) * rng.uniform(0, 1, (940, 1)) ** (1 / 3)
+    tower = CENTER + np.stack([np.zeros(40), np.zeros(40), np.linspace(1.0, 1.5, 40)], axis=1)  # 4% of the points
+    outliers = CENTER + rng.normal(size=(20, 3)) * 200.0  # 2%
+    root, *_ = make_dataset(tmp_path, SceneSpec(points=np.concatenate([body, tower, outliers])))
+    outputs = parse(root, orient_up=False)
+    assert np.linalg.norm(outputs.world_to_normalized(tower), axis=1).max() <= 1.0  # the tower's top is inside
+    assert 1.0 / outputs.dataparser_scale < 2.0  # the outliers are not
+
+
 @pytest.mark.parametrize("offset", [0.0, 3e6], ids=["local", "georeferenced"])
 def test_world_normalized_round_trip_and_camera_poses(tmp_path, offset):
     spec = SceneSpec(world_rotation=random_rotation(1), world_offset=np.array([offset, -offset, 0.5 * offset]))

@@ -4,6 +4,7 @@ import pytest
 import torch
 import tyro
 
+from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_studio.cameras.rays import APPEARANCE_INDEX, RayBundle
 from cpast_studio.data.batch import BatchKey
@@ -11,6 +12,7 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.point_cloud import VisiblePointCloud
 from cpast_studio.data.scene_box import SceneBox
 from cpast_studio.plugins.registry import discover_dataparsers, discover_methods
+from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.host_reads import HostReads
 
 SDF_METHODS = ["neus", "neus-facto", "neus-w", "neus-w-fast"]
@@ -35,6 +37,7 @@ def test_cpast_has_the_papers_settings():
     fast = fast_config.pipeline.model
     assert (fast.geometry_loss, fast.geometry_loss_mult, fast.color_loss, fast.sdf_field.encoding) == ("dense", 0.5, "luminance", "hash")
     assert fast.geometry_loss_points_from == "batch"  # steadier on a short run
+    assert (model.free_space_loss_mult, fast.free_space_loss_mult) == (0.0, 0.25)  # the paper has no free-space loss
     # its longer run stretches the schedules with it
     assert (fast_config.max_num_iterations, fast.cos_anneal_end) == (1200, 300)
     assert {group["scheduler"].max_steps for group in fast_config.optimizers.values()} == {1200}
@@ -59,7 +62,8 @@ def _model_from_flags(method, flags, metadata):
 
 def _metadata():
     cloud = VisiblePointCloud.from_lists(torch.rand(20, 3).numpy() - 0.5, torch.zeros(20, 3, dtype=torch.uint8).numpy(), [range(10), range(10, 20)])
-    return {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud}
+    cameras = torch.tensor([[0.0, 0.0, -2.0], [0.0, 0.0, 2.0]])
+    return {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud, MetadataKey.CAMERA_CENTERS: cameras}
 
 
 def _losses(model):
@@ -73,11 +77,12 @@ def _losses(model):
 
 @pytest.mark.parametrize("method", SDF_METHODS)
 def test_both_losses_plug_into_every_sdf_method_by_flags(method):
-    flags = ["--pipeline.model.geometry-loss", "dense", "--pipeline.model.color-loss", "luminance"]
+    flags = ["--pipeline.model.geometry-loss", "dense", "--pipeline.model.color-loss", "luminance",
+             "--pipeline.model.free-space-loss-mult", "0.5"]
     model = _model_from_flags(method, flags, _metadata())
-    assert isinstance(model.geometry_loss, PointCloudSDFLoss)
+    assert isinstance(model.geometry_loss, PointCloudSDFLoss) and isinstance(model.free_space_loss, FreeSpaceSDFLoss)
     losses = _losses(model)
-    assert {"rgb_loss", "eikonal_loss", "geometry_loss"} <= set(losses)
+    assert {"rgb_loss", "eikonal_loss", "geometry_loss", "free_space_loss"} <= set(losses)
     assert model.config.color_loss == "luminance"
     sum(losses.values()).backward()  # the geometry loss reaches the SDF network's weights
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.field.sdf_network.parameters())
@@ -86,14 +91,22 @@ def test_both_losses_plug_into_every_sdf_method_by_flags(method):
 @pytest.mark.parametrize("method", SDF_METHODS)
 def test_losses_are_off_unless_asked(method):
     model = _model_from_flags(method, [], _metadata())
-    assert model.geometry_loss is None and "geometry_loss" not in _losses(model)
+    assert model.geometry_loss is None and model.free_space_loss is None
+    assert not {"geometry_loss", "free_space_loss"} & set(_losses(model))
+
+
+def test_free_space_loss_without_a_geometry_loss_is_a_clear_error():
+    with pytest.raises(CpastUserError, match="free-space-loss-mult needs --pipeline.model.geometry-loss sparse or dense"):
+        _model_from_flags("neus-w-fast", ["--pipeline.model.free-space-loss-mult", "0.5"], _metadata())
 
 
 def test_dense_geometry_loss_without_dense_points_falls_back_to_the_sparse_points_with_a_warning(capsys):
     sparse = _metadata()[MetadataKey.SPARSE_POINTS]
-    metadata = {MetadataKey.SPARSE_POINTS: sparse, MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply"}
+    metadata = {MetadataKey.SPARSE_POINTS: sparse, MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply",
+                MetadataKey.CAMERA_CENTERS: _metadata()[MetadataKey.CAMERA_CENTERS]}
     model = _model_from_flags("cpast-fast", [], metadata)
     assert model.config.geometry_loss == "dense" and model.geometry_loss.points is sparse
+    assert model.free_space_loss.positions is sparse.positions  # it carves in front of the same points
     warning = capsys.readouterr().err.strip()
     assert warning.startswith("warning: theater/dense/fused.ply: not found; the sparse SfM points stand in for the dense ones")
     assert "geometry_loss" in _losses(model)
@@ -123,7 +136,8 @@ def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
 @pytest.mark.parametrize("method", [*SDF_METHODS, "cpast", "cpast-fast"])
 def test_a_training_step_reads_no_value_back_from_the_device(method):
     """On CUDA each host read would make the step wait for the GPU (issue 4: no sync in the step)."""
-    model = _model_from_flags(method, ["--pipeline.model.geometry-loss", "dense"], _metadata())
+    flags = ["--pipeline.model.geometry-loss", "dense", "--pipeline.model.free-space-loss-mult", "0.5"]
+    model = _model_from_flags(method, flags, _metadata())
     with HostReads() as reads:
         sum(_losses(model).values()).backward()
     assert not reads.places, dict(reads.places)

@@ -59,7 +59,9 @@ def test_finite_difference_gradient_approximates_the_analytic_one_and_trains():
     positions = torch.rand(300, 3) * 1.6 - 0.8
     sdf, features, gradients = field.sdf_features_gradients(positions, create_graph=True)
     analytic = autograd_through_positions(field, positions)
-    assert torch.equal(sdf, analytic[0]) and torch.equal(features, analytic[1])
+    # the same values (up to float rounding: the finite-difference path runs 7x the rows through the MLP at once)
+    torch.testing.assert_close(sdf, analytic[0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(features, analytic[1], rtol=0, atol=1e-6)
     # central differences over a step of 1/8 of the finest cell: close, not equal (trilinear kinks)
     assert torch.nn.functional.cosine_similarity(gradients, analytic[2], dim=-1).median().item() > 0.99
     assert (gradients.norm(dim=-1) / analytic[2].norm(dim=-1)).median().item() == pytest.approx(1.0, abs=0.02)
