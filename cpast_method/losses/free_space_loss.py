@@ -30,6 +30,9 @@ def distance_to_sphere_exit(starts: Tensor, directions: Tensor, radius: float) -
 
 
 class FreeSpaceSDFLoss(nn.Module):
+    """weight * mean relu(-SDF) at num_samples positions a step, each on the segment from a
+    camera to a point it sees (drawn as the geometry loss draws its points)."""
+
     def __init__(self, points: VisiblePointCloud, camera_centers: Tensor, weight: float = 0.25, num_samples: int = 4096,
                  surface_margin: float = 0.02, sphere_radius: float = 1.0, points_from: Literal["one-image", "batch"] = "batch"):
         super().__init__()
