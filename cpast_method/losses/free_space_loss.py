@@ -20,21 +20,15 @@ from torch import Tensor, nn
 
 from cpast_method.losses.geometry_loss import draw_observations
 from cpast_studio.data.point_cloud import VisiblePointCloud
-
-
-def distance_to_sphere_exit(starts: Tensor, directions: Tensor, radius: float) -> Tensor:  # [n, 3], [n, 3] unit -> [n]
-    """Distance along each ray from a start inside the sphere to where it leaves it (0 if outside)."""
-    b = (starts * directions).sum(dim=-1)  # [n]
-    c = (starts * starts).sum(dim=-1) - radius**2  # [n], < 0 inside
-    return (-b + torch.sqrt((b * b - c).clamp(min=0.0))).clamp(min=0.0)
+from cpast_studio.data.scene_box import SceneBox
 
 
 class FreeSpaceSDFLoss(nn.Module):
     """weight * mean relu(-SDF) at num_samples positions a step, each on the segment from a
     camera to a point it sees (drawn as the geometry loss draws its points)."""
 
-    def __init__(self, points: VisiblePointCloud, camera_centers: Tensor, weight: float = 0.25, num_samples: int = 4096,
-                 surface_margin: float = 0.02, sphere_radius: float = 1.0, points_from: Literal["one-image", "batch"] = "batch"):
+    def __init__(self, points: VisiblePointCloud, camera_centers: Tensor, scene_box: SceneBox, weight: float = 0.25,
+                 num_samples: int = 4096, surface_margin: float = 0.02, points_from: Literal["one-image", "batch"] = "batch"):
         super().__init__()
         # not persistent: checkpoints hold weights, the points and cameras come from the workspace
         self.register_buffer("positions", points.positions, persistent=False)  # [num_points, 3]
@@ -43,7 +37,7 @@ class FreeSpaceSDFLoss(nn.Module):
         self.register_buffer("camera_centers", camera_centers.float(), persistent=False)  # [num_images, 3]
         self.weight, self.num_samples, self.points_from = weight, num_samples, points_from
         self.surface_margin = surface_margin  # scene units: beyond the points' noise and the surface's own band
-        self.sphere_radius = sphere_radius  # the SDF is only learned inside the scene sphere
+        self.scene_box = scene_box  # the SDF is only learned inside its sphere
 
     def sample_free_positions(self, image_indices: Tensor):  # [num_rays] -> [num_samples, 3], [num_samples] bool
         """Positions on camera-to-point segments, denser near the point (where surfaces in front
@@ -53,10 +47,11 @@ class FreeSpaceSDFLoss(nn.Module):
         to_camera = self.camera_centers[images] - points  # [n, 3]
         camera_distance = to_camera.norm(dim=-1).clamp(min=1e-9)  # [n]
         directions = to_camera / camera_distance[:, None]
-        reach = torch.minimum(camera_distance, distance_to_sphere_exit(points, directions, self.sphere_radius))  # [n]
+        _, sphere_exit = self.scene_box.near_far_in_sphere(points, directions)  # [n, 1]
+        reach = torch.minimum(camera_distance, sphere_exit[:, 0])  # [n]
         fraction = torch.rand(self.num_samples, device=points.device) ** 2  # [n], quadratic: more samples near the point
         distances = self.surface_margin + fraction * (reach - self.surface_margin).clamp(min=0.0)
-        inside = points.norm(dim=-1) < self.sphere_radius  # [n]
+        inside = points.norm(dim=-1) < self.scene_box.sphere_radius  # [n]
         return points + distances[:, None] * directions, valid & inside & (reach > self.surface_margin)
 
     def forward(self, sdf_fn: Callable[[Tensor], Tensor], image_indices: Tensor) -> Tensor:

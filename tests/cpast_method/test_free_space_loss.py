@@ -4,8 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss, distance_to_sphere_exit
+from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss
 from cpast_studio.data.point_cloud import VisiblePointCloud
+from cpast_studio.data.scene_box import SceneBox
+
+UNIT_SPHERE = SceneBox(aabb=torch.tensor([[-1.0] * 3, [1.0] * 3]), sphere_radius=1.0)
 
 
 def _wall_seen_by_one_camera():
@@ -22,7 +25,7 @@ def wall_sdf(positions):  # the wall's solid side is x > 0.5
 
 def test_free_positions_lie_between_the_camera_and_the_points_inside_the_sphere():
     cloud, cameras = _wall_seen_by_one_camera()
-    loss = FreeSpaceSDFLoss(cloud, cameras, num_samples=2000, surface_margin=0.05)
+    loss = FreeSpaceSDFLoss(cloud, cameras, UNIT_SPHERE, num_samples=2000, surface_margin=0.05)
     positions, valid = loss.sample_free_positions(torch.zeros(4, dtype=torch.long))
     assert bool(valid.all())
     assert positions[:, 0].max().item() < 0.5 - 0.049  # never closer to the wall than the margin (rays nearly square to it)
@@ -32,7 +35,7 @@ def test_free_positions_lie_between_the_camera_and_the_points_inside_the_sphere(
 
 def test_a_correct_surface_costs_nothing_and_a_blob_in_front_of_it_is_pushed_out():
     cloud, cameras = _wall_seen_by_one_camera()
-    loss = FreeSpaceSDFLoss(cloud, cameras, weight=0.5, num_samples=4000)
+    loss = FreeSpaceSDFLoss(cloud, cameras, UNIT_SPHERE, weight=0.5, num_samples=4000)
     images = torch.zeros(8, dtype=torch.long)
     assert loss(wall_sdf, images).item() == 0.0
     # A solid ball of radius 0.2 at x = 0 stands between the camera and the wall.
@@ -50,13 +53,8 @@ def test_a_correct_surface_costs_nothing_and_a_blob_in_front_of_it_is_pushed_out
 def test_points_outside_the_sphere_and_images_that_see_nothing_add_no_loss():
     outside = VisiblePointCloud.from_lists(np.array([[1.5, 0, 0]], np.float32), np.zeros((1, 3), np.uint8),
                                            [np.array([0]), np.array([], np.int64)])
-    loss = FreeSpaceSDFLoss(outside, torch.tensor([[-3.0, 0, 0], [3.0, 0, 0]]), num_samples=64)
+    loss = FreeSpaceSDFLoss(outside, torch.tensor([[-3.0, 0, 0], [3.0, 0, 0]]), UNIT_SPHERE, num_samples=64)
     always_solid = lambda positions: -torch.ones(len(positions), 1)  # noqa: E731
     assert loss(always_solid, torch.tensor([0, 1])).item() == 0.0
     assert not bool(loss.sample_free_positions(torch.tensor([1]))[1].any())
 
-
-def test_distance_to_sphere_exit():
-    starts = torch.tensor([[0.0, 0, 0], [0.5, 0, 0], [0.5, 0, 0]])
-    directions = torch.tensor([[1.0, 0, 0], [1.0, 0, 0], [-1.0, 0, 0]])
-    assert distance_to_sphere_exit(starts, directions, 1.0).tolist() == pytest.approx([1.0, 0.5, 1.5])
