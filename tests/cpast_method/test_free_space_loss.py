@@ -1,7 +1,6 @@
 """The free-space loss: the SDF stays positive between a camera and the points it sees."""
 
 import numpy as np
-import pytest
 import torch
 
 from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss
