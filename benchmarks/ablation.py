@@ -19,7 +19,6 @@ benchmarks/results/: ablation.md (the table), ablation.json, and ablation_<scene
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import shlex
@@ -73,8 +72,7 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import train
 
-    # a copy: the registered config is one object per process, and every row changes its own
-    config = copy.deepcopy(discover_methods()["neus-w-fast"].config)
+    config = discover_methods()["neus-w-fast"].config  # a fresh copy for each row
     config.data, config.output_dir, config.timestamp = data, output, "run"
     config.max_num_iterations, config.steps_per_eval_batch, config.mesh_resolution = steps, 0, 256
     config.pipeline.model.color_loss, config.pipeline.model.geometry_loss = color_loss, geometry_loss

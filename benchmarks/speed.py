@@ -20,7 +20,6 @@ Writes benchmarks/results/speed.md and speed.json (speed_quick.* with --quick).
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import platform
@@ -57,7 +56,7 @@ def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: 
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import prepare_config
 
-    config = copy.deepcopy(discover_methods()[method].config)
+    config = discover_methods()[method].config
     config.data, config.output_dir, config.timestamp, config.vis = DEMO, output, method, "none"
     config.machine.device_type = "auto"
     config.max_num_iterations = max_steps or config.max_num_iterations

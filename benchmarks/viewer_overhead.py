@@ -152,13 +152,12 @@ def chromium_on_page(playwright, url: str, clock: StepClock, skip: int, extra: S
 def first_photo_camera(data: Path, width: int = 800) -> dict:
     """viser's camera message for a canvas `width` pixels wide showing the first training photo's
     view, in the viewer's frame (neus-w-fast's dataparser normalizes the scene)."""
-    import copy
 
     import cv2  # noqa: F401  (before pycolmap: PNG writes otherwise break)
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.viewer.view_cameras import photo_view
 
-    dataparser = copy.deepcopy(discover_methods()["neus-w-fast"].config.pipeline.datamanager.dataparser)
+    dataparser = discover_methods()["neus-w-fast"].config.pipeline.datamanager.dataparser
     dataparser.data = data
     view = photo_view(dataparser.setup().get_dataparser_outputs("train").cameras, 0)
     look_at, up = view.look_at_and_up(1.0)

@@ -7,7 +7,8 @@ A package registers a method with, in its pyproject.toml:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, replace
 from importlib.metadata import entry_points
 from typing import Any, Dict
 
@@ -32,13 +33,14 @@ class DataParserSpecification:
 
 
 def discover_methods() -> Dict[str, MethodSpecification]:
-    """All installed methods, keyed by config.method_name."""
+    """All installed methods, keyed by config.method_name; each call gives fresh copies of their
+    configs (an entry point loads the same module-level object every time), so a caller may change one."""
     methods = {}
     for entry_point in entry_points(group=METHOD_GROUP):
         specification = entry_point.load()
         if not isinstance(specification, MethodSpecification):
             raise TypeError(f"entry point {entry_point.name} is not a MethodSpecification")
-        methods[specification.config.method_name] = specification
+        methods[specification.config.method_name] = replace(specification, config=copy.deepcopy(specification.config))
     return dict(sorted(methods.items()))
 
 

@@ -24,6 +24,12 @@ def test_methods_and_dataparser_are_discovered_through_entry_points():
     assert "colmap" in discover_dataparsers()
 
 
+def test_each_discovery_gives_its_own_copy_of_a_methods_config():
+    changed = discover_methods()["neus-w-fast"].config
+    changed.pipeline.model.color_loss = "luminance"
+    assert discover_methods()["neus-w-fast"].config.pipeline.model.color_loss == "rgb"
+
+
 def test_cpast_has_the_papers_settings():
     config = discover_methods()["cpast"].config
     model = config.pipeline.model

@@ -1,7 +1,6 @@
 """The occupancy grid: seeding from points, refresh from an SDF, samples only in occupied cells,
 and a short training of cpast-fast with it on the demo scene."""
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -103,7 +102,7 @@ def test_a_ray_that_meets_no_occupied_cell_gets_the_full_range():
 
 def sphere_model():
     """cpast-fast with the grid, at its initial SDF (a sphere of radius 0.5), made sharp, seeded with points on it."""
-    config = copy.deepcopy(discover_methods()["cpast-fast"].config.pipeline.model)  # the registry's is shared
+    config = discover_methods()["cpast-fast"].config.pipeline.model
     config.occupancy_grid = True
     config.sdf_field.init_variance = 0.6  # s = 400: a thin surface, as after some training
     generator = torch.Generator().manual_seed(1)
