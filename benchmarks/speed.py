@@ -1,6 +1,6 @@
 """Speed of training and meshing, side by side in one run:
 
-    python benchmarks/speed.py                  # the real numbers (needs a quiet machine, ~22 minutes)
+    python benchmarks/speed.py                  # the real numbers (needs a quiet machine, 22-28 minutes)
     python benchmarks/speed.py --quick          # smoke version (tiny sizes, a minute or two)
 
 1. Training step: `neus-w`, `cpast` and `cpast-fast` at the same rays per batch, iterations
