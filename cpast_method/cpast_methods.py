@@ -12,8 +12,8 @@ from cpast_studio.plugins.registry import MethodSpecification
 
 def with_color_appearance_loss(config: TrainerConfig) -> TrainerConfig:
     """The paper's color appearance embedding loss, and what lets its few color photos show: on
-    the demo (cpast-fast) the dome's chromaticity error is 0.32 of a gray mesh's, 0.62 when the
-    chroma sees the appearance embedding (one run each, README)."""
+    the demo (cpast-fast, an earlier additive chroma head) the dome's chromaticity error was 0.32
+    of a gray mesh's, 0.62 when the chroma saw the appearance embedding (one run each, README)."""
     model = config.pipeline.model
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # gray photos train luminance only

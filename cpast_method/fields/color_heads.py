@@ -16,13 +16,20 @@ class RGBHead(nn.Module):
 
 
 class LuminanceChromaHead(nn.Module):
-    """rgb = Y (1, 1, 1) + a u + b v, with u and v orthogonal to the luminance weights.
+    """rgb = Y (1 + a u + b v), with u and v orthogonal to the luminance weights.
 
     A gray photo constrains only the luminance of a rendered color (the paper's color appearance
     embedding loss). With per-channel sigmoids its gradient moves green 3.4x more than red and 10x
     more than blue, so gray photos alone tint surfaces green or magenta. Here luminance(rgb) = Y
     exactly, so gray photos train Y only and the chroma (a, b) is learned from the color photos
     alone; it starts at zero, i.e. gray where no color photo says otherwise.
+
+    The chroma scales with Y, as an albedo's color does under light: hue and saturation stay the
+    same at any exposure or shading. The photos' exposures differ (0.63 and 1.07 for the demo's
+    two of the dome) and the mesh is colored at the average embedding's luminance, so an offset
+    added to Y fits neither photo and comes out pale on the mesh. The demo's dome, chromaticity
+    error / a gray mesh's, seeds 0 / 1 / 2: 0.21 / 0.20 / 0.22 with the product, 0.47 / 0.28 /
+    0.39 with an offset (cpast-fast, 2026-12-17).
     """
 
     def __init__(self):
@@ -35,5 +42,5 @@ class LuminanceChromaHead(nn.Module):
 
     def forward(self, raw: Tensor) -> Tensor:
         luminance = torch.sigmoid(raw[:, :1])  # [n, 1]
-        rgb = luminance + raw[:, 1:] @ self.chroma_basis  # sum of weights is 1: luminance(Y(1,1,1)) = Y
+        rgb = luminance * (1.0 + raw[:, 1:] @ self.chroma_basis)  # luminance(1 + a u + b v) = 1
         return rgb.clamp(0.0, 1.0)

@@ -42,6 +42,17 @@ def test_luminance_chroma_head_is_gray_at_zero_chroma_and_keeps_luminance():
     assert torch.allclose(luminance(rgb), torch.sigmoid(raw[:, 0]), atol=1e-6)
 
 
+def test_luminance_chroma_head_keeps_hue_and_saturation_at_any_brightness():
+    head = LuminanceChromaHead()
+    saturated_chroma = torch.tensor([[0.9, -0.2]])  # a saturated magenta-red
+    dark, bright = (head(torch.cat([torch.tensor([[y]]), saturated_chroma], dim=-1)) for y in (-1.5, 0.0))
+    chromaticity = lambda rgb: rgb / rgb.sum(dim=-1, keepdim=True)  # noqa: E731
+    assert luminance(bright) > 2.5 * luminance(dark)
+    assert (bright < 1).all() and (dark > 0).all()  # nothing clamped
+    assert torch.allclose(chromaticity(dark), chromaticity(bright), atol=1e-6)
+    assert chromaticity(bright)[0, 0] > 0.45  # saturated, not pale (gray: 1/3)
+
+
 def test_gray_photos_do_not_move_the_chroma_of_the_head():
     raw = torch.tensor([[0.2, 0.1, -0.3]], requires_grad=True)
     gray_target = torch.full((1, 3), 0.8)
@@ -60,7 +71,7 @@ def test_chroma_apart_from_the_appearance_is_the_same_for_every_photo_and_view()
     one = network(positions, views[0], normals, features, torch.randn(5, 3))
     other = network(positions, views[1], normals, features, torch.randn(5, 3))  # another photo, from elsewhere
     assert not torch.allclose(luminance(one), luminance(other))  # the appearance still sets the luminance
-    chroma = lambda rgb: rgb - luminance(rgb)[:, None]  # noqa: E731
+    chroma = lambda rgb: rgb / luminance(rgb)[:, None] - 1  # noqa: E731  (the head's a u + b v)
     assert chroma(one).abs().max() > 0.01
     unclamped = (one > 0) & (one < 1) & (other > 0) & (other < 1)
     assert torch.allclose(chroma(one)[unclamped.all(dim=-1)], chroma(other)[unclamped.all(dim=-1)], atol=1e-6)
