@@ -1,5 +1,6 @@
 """Proposal sampling (neus-facto) and the luminance-chroma color head."""
 
+import numpy as np
 import torch
 
 from cpast_method.fields.color_heads import LuminanceChromaHead
@@ -7,6 +8,7 @@ from cpast_method.fields.sdf_field import ColorNetwork
 from cpast_method.fields.sdf_field_config import SDFFieldConfig
 from cpast_method.losses.color_loss import color_appearance_loss, luminance
 from cpast_method.model_components.proposal_sampler import ProposalSampler, interlevel_loss
+from cpast_studio.evaluation.mesh_metrics import chromaticity
 
 
 def test_interlevel_loss_is_zero_when_the_proposal_covers_the_final_weights():
@@ -46,11 +48,11 @@ def test_luminance_chroma_head_keeps_hue_and_saturation_at_any_brightness():
     head = LuminanceChromaHead()
     saturated_chroma = torch.tensor([[0.9, -0.2]])  # a saturated magenta-red
     dark, bright = (head(torch.cat([torch.tensor([[y]]), saturated_chroma], dim=-1)) for y in (-1.5, 0.0))
-    chromaticity = lambda rgb: rgb / rgb.sum(dim=-1, keepdim=True)  # noqa: E731
     assert luminance(bright) > 2.5 * luminance(dark)
     assert (bright < 1).all() and (dark > 0).all()  # nothing clamped
-    assert torch.allclose(chromaticity(dark), chromaticity(bright), atol=1e-6)
-    assert chromaticity(bright)[0, 0] > 0.45  # saturated, not pale (gray: 1/3)
+    dark_chroma, bright_chroma = chromaticity(dark.double().numpy()), chromaticity(bright.double().numpy())  # as ns-eval-mesh scores it
+    assert np.allclose(dark_chroma, bright_chroma, atol=1e-6)
+    assert bright_chroma[0, 0] > 0.45  # saturated, not pale (gray: 1/3)
 
 
 def test_gray_photos_do_not_move_the_chroma_of_the_head():
