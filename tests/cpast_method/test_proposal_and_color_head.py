@@ -50,7 +50,8 @@ def test_luminance_chroma_head_keeps_hue_and_saturation_at_any_brightness():
     dark, bright = (head(torch.cat([torch.tensor([[y]]), saturated_chroma], dim=-1)) for y in (-1.5, 0.0))
     assert luminance(bright) > 2.5 * luminance(dark)
     assert (bright < 1).all() and (dark > 0).all()  # nothing clamped
-    dark_chroma, bright_chroma = chromaticity(dark.double().numpy()), chromaticity(bright.double().numpy())  # as ns-eval-mesh scores it
+    # chromaticity as ns-eval-mesh scores it
+    dark_chroma, bright_chroma = chromaticity(dark.double().numpy()), chromaticity(bright.double().numpy())
     assert np.allclose(dark_chroma, bright_chroma, atol=1e-6)
     assert bright_chroma[0, 0] > 0.45  # saturated, not pale (gray: 1/3)
 
