@@ -1,0 +1,1 @@
+"""Dense multi-view stereo in torch, for pycolmap builds without CUDA (see dense_stereo.py)."""

@@ -1,0 +1,71 @@
+"""The parts of the dense stereo on tiny inputs: COLMAP's array files, source photos and depth
+ranges from the tracks, and the starting planes from sparse points."""
+
+import numpy as np
+import pytest
+import torch
+
+from cpast_dataparser.process_data.mvs import neighbours
+from cpast_dataparser.process_data.mvs.colmap_arrays import read_array, write_array
+from cpast_dataparser.process_data.mvs.sparse_prior import planes_from_points
+from cpast_dataparser.process_data.mvs.views import StereoView
+from cpast_studio.utils.errors import CpastUserError
+
+
+def colmap_read_array(path):
+    """COLMAP's scripts/python/read_write_dense.py reading: header, then Fortran order (w, h, c)."""
+    data = path.read_bytes()
+    header_end = [i for i, byte in enumerate(data) if byte == ord("&")][2] + 1
+    width, height, channels = (int(v) for v in data[:header_end].decode().split("&")[:3])
+    array = np.frombuffer(data[header_end:], np.float32).reshape((width, height, channels), order="F")
+    return np.transpose(array, (1, 0, 2)).squeeze()
+
+
+@pytest.mark.parametrize("shape", [(3, 5), (4, 2, 3)])
+def test_arrays_are_colmaps_format(tmp_path, shape):
+    array = np.arange(np.prod(shape), dtype=np.float32).reshape(shape) / 7
+    path = tmp_path / "depth_maps" / "photo é.png.geometric.bin"
+    write_array(path, array)
+    assert path.read_bytes().startswith(f"{shape[1]}&{shape[0]}&{shape[2] if len(shape) == 3 else 1}&".encode())
+    assert np.array_equal(colmap_read_array(path), array)
+    assert np.array_equal(read_array(path), array)
+
+
+def test_a_truncated_array_names_the_file(tmp_path):
+    path = tmp_path / "a.bin"
+    write_array(path, np.zeros((4, 4)))
+    path.write_bytes(path.read_bytes()[:-4])
+    with pytest.raises(CpastUserError, match="a.bin: truncated or malformed COLMAP array"):
+        read_array(path)
+
+
+def test_sources_rank_by_shared_points_and_skip_too_close_viewpoints():
+    centers = np.array([[0.0, 0, 0], [1, 0, 0], [0.001, 0, 0], [0, 1, 0]])  # view 2 sits on view 0
+    points = np.array([[0.0, 0, 10]] * 5)
+    seen_by = [[0, 1, 2, 3], [0, 1, 2, 3], [0, 1, 2], [0, 2, 3], [0, 2]]
+    tracks = neighbours.Tracks(points, np.repeat(np.arange(5), [len(s) for s in seen_by]), np.concatenate(seen_by))
+    sources = neighbours.source_views(tracks, centers, max_sources=3, min_triangulation_angle=1.0)
+    assert sources[0] == [1, 3]  # view 2 shares the most with 0, but from 0.006 degrees
+    assert sources[2] == [1, 3]
+    assert neighbours.source_views(tracks, centers, max_sources=1, min_triangulation_angle=1.0)[0] == [1]
+
+
+def test_depth_range_is_colmaps_percentiles_stretched():
+    depths = np.linspace(10, 20, 101)
+    tracks = neighbours.Tracks(np.c_[np.zeros((101, 2)), depths], np.arange(101), np.zeros(101, dtype=np.int64))
+    low, high = neighbours.depth_ranges(tracks, np.eye(3, 4)[None])[0]
+    assert low == pytest.approx(10.1 * 0.75) and high == pytest.approx(19.9 * 1.25)
+
+
+def test_sparse_points_on_a_plane_give_its_depth_and_normal():
+    view = StereoView("a.png", 40, 30, np.array([[50.0, 0, 20], [0, 50, 15], [0, 0, 1]]), np.eye(3, 4))
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-1, 1, (30, 2))
+    points = np.c_[xy, 5 + 0.5 * xy[:, 0]]  # the plane z = 5 + x / 2
+    prior = planes_from_points(view, points, torch.device("cpu"))
+    rows, columns = np.nonzero(prior.depth.numpy() > 0)
+    assert len(rows) > 300
+    x = (columns + 0.5 - 20) / 50  # ray (x, y, 1) meets z = 5 + z x / 2 at z = 5 / (1 - x / 2)
+    assert np.allclose(prior.depth.numpy()[rows, columns], 5 / (1 - x / 2), rtol=1e-5)
+    normal = np.array([0.5, 0.0, -1.0]) / np.linalg.norm([0.5, 0.0, -1.0])  # towards the camera
+    assert np.allclose(prior.normal.numpy()[rows, columns], normal, atol=1e-5)
