@@ -1,12 +1,16 @@
-"""ns-process-data images --data photos/ --output-dir theater/"""
+"""ns-process-data images --data photos/ --output-dir theater/
+ns-process-data dense --data theater/ [--output-dir copy/]"""
 
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, List, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, List, Literal, Optional
 
+import tyro
+
+from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
 from cpast_studio.scripts.cli import run_cli
 from cpast_studio.utils.errors import CpastUserError
 
@@ -18,7 +22,8 @@ if TYPE_CHECKING:  # the modules themselves are imported on main(), so that --he
 class ProcessImages:
     """Camera poses from a folder of photos (pycolmap on the CPU: SIFT features honoring masks,
     exhaustive matching, incremental mapping), written as the COLMAP workspace ns-train reads:
-    images/, masks/, database.db, sparse/0, and dense/fused.ply(.vis) when pycolmap has CUDA."""
+    images/, masks/, database.db, sparse/0, then dense points (dense/fused.ply and .vis, as
+    `ns-process-data dense` makes them)."""
 
     data: Path
     """Folder of photos (subfolders included; names are kept), or a workspace holding images/."""
@@ -38,12 +43,17 @@ class ProcessImages:
     """Replace the database, model and dense points of an earlier run in output-dir (kept otherwise), and photos of the same name."""
     verbose: bool = False
     """Show COLMAP's own log (several lines per photo)."""
+    skip_dense: bool = False
+    """Stop after SfM: no dense points (training then uses the sparse geometry loss)."""
+    dense: DenseStereoConfig = field(default_factory=DenseStereoConfig)
+    """Dense stereo after SfM (as ns-process-data dense)."""
 
     def main(self) -> None:
         from cpast_dataparser.process_data import photos as photo_files
         from cpast_dataparser.process_data import workspace
 
         self._check_flags()
+        self.dense.check(flag_prefix="dense.")
         photos_folder = photo_files.photo_folder(self.data)
         masks_folder = self.masks if self.masks is not None else photo_files.default_masks_folder(photos_folder)
         photos = photo_files.find_photos(photos_folder, masks_folder)
@@ -73,10 +83,10 @@ class ProcessImages:
     def _add_dense_points(self) -> None:
         from cpast_dataparser.process_data import dense
 
-        if dense.can_run_dense_stereo():
-            dense.dense_points(self.output_dir, self.max_image_size)
-        else:
-            print(dense.dense_points_note(self.output_dir))
+        if not self.skip_dense:
+            masks = self.output_dir / "masks"
+            dense.write_dense_points(self.output_dir, self.output_dir / "sparse" / "0", self.output_dir / "images",
+                                     masks if masks.is_dir() else None, self.dense)
 
     def _train_flags(self) -> str:
         from cpast_dataparser.process_data import dense
@@ -84,11 +94,34 @@ class ProcessImages:
         return "" if (self.output_dir / "dense" / "fused.ply").is_file() else f" {dense.SPARSE_GEOMETRY_FLAG}"
 
 
+@dataclass
+class ProcessDense:
+    """Dense points for a COLMAP workspace with a sparse model (sparse/0 or sparse/, images/,
+    masks/ if any): multi-view stereo in torch (COLMAP's PatchMatch where pycolmap has CUDA), then
+    COLMAP's fusion, written as dense/: fused.ply, fused.ply.vis, the undistorted model
+    dense/sparse whose image order the .vis uses, and the depth and normal maps."""
+
+    data: Path
+    """The workspace."""
+    output_dir: Optional[Path] = None
+    """Where to write dense/; None: the workspace itself. Another folder first gets a copy of the workspace's images/, masks/ and model (as sparse/0): a workspace ns-train reads."""
+    overwrite: bool = False
+    """Replace the dense/ of an earlier run (kept otherwise), and in another --output-dir its photos and model."""
+    stereo: Annotated[DenseStereoConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=DenseStereoConfig)
+
+    def main(self) -> None:
+        from cpast_dataparser.process_data import dense, dense_workspace
+
+        self.stereo.check()
+        output_dir = self.output_dir if self.output_dir is not None else self.data
+        model_folder, images, masks = dense_workspace.prepare_output(self.data, output_dir, self.overwrite)
+        dense.write_dense_points(output_dir, model_folder, images, masks, self.stereo)
+        print(f"done: train with  ns-train cpast-fast --data {output_dir}")
+
+
 def entrypoint() -> None:
     def parse_and_run() -> None:
-        import tyro
-
-        tyro.extras.subcommand_cli_from_dict({"images": ProcessImages}, prog="ns-process-data").main()
+        tyro.extras.subcommand_cli_from_dict({"images": ProcessImages, "dense": ProcessDense}, prog="ns-process-data").main()
 
     run_cli(parse_and_run)
 

@@ -1,46 +1,53 @@
-"""Dense points for the dense geometry loss: COLMAP's undistortion, PatchMatch stereo and
-stereo fusion, which pycolmap runs only when it is built with CUDA."""
+"""Dense points for the dense geometry loss, in COLMAP's dense workspace (dense/): COLMAP's
+PatchMatch stereo where pycolmap is built with CUDA, else multi-view stereo in torch
+(cpast_dataparser/process_data/mvs), then COLMAP's stereo fusion either way."""
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
+from typing import Optional
 
 import cv2  # noqa: F401 - must be imported before pycolmap, or later PNG writes break
 import pycolmap
+
+from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
 
 SPARSE_GEOMETRY_FLAG = "--pipeline.model.geometry-loss sparse"
 
 
 def can_run_dense_stereo() -> bool:
+    """Whether pycolmap has COLMAP's (CUDA) PatchMatch stereo."""
     return bool(pycolmap.has_cuda)
 
 
-def dense_points(output_dir: Path, max_image_size: int) -> Path:
-    """dense/fused.ply and dense/fused.ply.vis from the model in sparse/0, through COLMAP's
-    undistorted workspace dense/ (images/, sparse/: the image order of the .vis file, stereo/)."""
-    dense = output_dir / "dense"
+def write_dense_points(output_dir: Path, model_folder: Path, images_folder: Path, masks_folder: Optional[Path],
+                       stereo: DenseStereoConfig) -> int:
+    """output_dir/dense (fused.ply, fused.ply.vis, the undistorted model and depth maps) from a
+    sparse model, built in a temporary folder and put in place when complete; the number of points."""
+    from cpast_dataparser.process_data.dense_workspace import install_dense
+
+    with tempfile.TemporaryDirectory(prefix=".ns-process-data-dense-", dir=output_dir) as work_dir:
+        dense = Path(work_dir) / "dense"
+        if can_run_dense_stereo():
+            num_points = colmap_dense_points(model_folder, images_folder, masks_folder, dense, stereo)
+        else:
+            num_points = stereo.setup().run(model_folder, images_folder, masks_folder, dense)
+        install_dense(dense, output_dir)
+    print(f"{num_points} dense points in {output_dir / 'dense' / 'fused.ply'} (+ fused.ply.vis)")
+    return num_points
+
+
+def colmap_dense_points(model_folder: Path, images_folder: Path, masks_folder: Optional[Path], dense: Path,
+                        stereo: DenseStereoConfig) -> int:
+    """COLMAP's route: undistortion, PatchMatch stereo with geometric consistency (GPU), fusion."""
+    from cpast_dataparser.process_data.mvs import fusion, undistortion
+
     print(f"[dense 1/3] undistorting the posed photos into {dense}")
-    undistortion = pycolmap.UndistortCameraOptions()
-    undistortion.max_image_size = max_image_size
-    pycolmap.undistort_images(str(dense), str(output_dir / "sparse" / "0"), str(output_dir / "images"),
-                              output_type="COLMAP", undistort_options=undistortion)
+    undistortion.undistort_workspace(model_folder, images_folder, masks_folder, dense, stereo.max_image_size)
     print("[dense 2/3] PatchMatch stereo (GPU)")
-    stereo = pycolmap.PatchMatchOptions()
-    stereo.geom_consistency = True  # depth maps that agree between views: fewer floating points
-    pycolmap.patch_match_stereo(str(dense), workspace_format="COLMAP", options=stereo)
-    fused = dense / "fused.ply"
-    print(f"[dense 3/3] stereo fusion into {fused}")
-    pycolmap.stereo_fusion(str(fused), str(dense), workspace_format="COLMAP", input_type="geometric", output_type="ply")
-    return fused
-
-
-def dense_points_note(output_dir: Path) -> str:
-    """What to do without CUDA: one paragraph."""
-    return (
-        f"note: no dense points written: this pycolmap has no CUDA, and dense stereo needs a GPU. Dense points "
-        f"({output_dir / 'dense' / 'fused.ply'} and fused.ply.vis, for the dense geometry loss of cpast and "
-        "cpast-fast) can be made on a GPU machine with COLMAP (image_undistorter into dense/, patch_match_stereo, "
-        "stereo_fusion) or with Metashape (its dense cloud as fused.ply, with the photos that see each point in "
-        f"fused.ply.vis). Without them, training uses the sparse geometry loss (on the SfM points; "
-        f"{SPARSE_GEOMETRY_FLAG} says so explicitly)."
-    )
+    options = pycolmap.PatchMatchOptions()
+    options.geom_consistency = True  # depth maps that agree between views: fewer floating points
+    pycolmap.patch_match_stereo(str(dense), workspace_format="COLMAP", options=options)
+    print(f"[dense 3/3] stereo fusion into {dense / 'fused.ply'}")
+    return fusion.fuse(dense, stereo.fusion_options())

@@ -48,7 +48,7 @@ def install_run_outputs(work_dir: Path, output_dir: Path, reconstruction) -> Non
     """Replace the earlier run's outputs (checked or --overwrite) by the database in `work_dir`
     and `reconstruction` (a pycolmap.Reconstruction) as the binary model sparse/0."""
     for name in RUN_OUTPUTS:
-        _remove(output_dir / name)
+        remove(output_dir / name)
     model_folder = output_dir / "sparse" / "0"
     model_folder.mkdir(parents=True)
     reconstruction.write_binary(str(model_folder))
@@ -65,7 +65,8 @@ def _copies(output_dir: Path, photos: List[Photo]):
             yield photo.mask, output_dir / "masks" / f"{photo.name}.png"
 
 
-def _remove(path: Path) -> None:
+def remove(path: Path) -> None:
+    """Delete a file or a folder with what it holds, if there."""
     if path.is_dir():
         shutil.rmtree(path)
     elif path.exists():

@@ -19,97 +19,12 @@ import pytest
 
 from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
 from cpast_dataparser.process_data import command, dense
+from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
-from cpast_studio.data.image_io import read_mask, write_image
+from cpast_studio.data.image_io import read_mask
+from textured_corner import MASKED, NAMES, SIDE, write_corner_photos
 
-SIDE = 10.0  # the floor z=0 and the walls x=0 and y=0 span [0, SIDE] in world units
-TEXELS = 1024  # texture pixels along SIDE
-NUM_VIEWS = 10
-SIZES = ((480, 360), (400, 400), (360, 480))  # (width, height): photos of different cameras
-MASKED = "img_03.png"
-NAMES = ["Théâtre 1908 vue 0.png", "carte postale 1.jpg", "fonds Dupont/épreuve 2.png"] + [
-    f"img_{i:02d}.{'jpg' if i % 4 == 1 else 'png'}" for i in range(3, NUM_VIEWS)
-]
-FLAGS = ("--max-image-size", "400", "--max-num-features", "2000")  # small and fast; photos are shrunk for SIFT
-
-
-def plane_texture(rng) -> np.ndarray:
-    """[TEXELS, TEXELS] float32 gray: noise at three scales under random discs and bars."""
-    texture = sum(cv2.resize(rng.random((cells, cells), dtype=np.float32), (TEXELS, TEXELS), interpolation=cv2.INTER_CUBIC)
-                  for cells in (8, 32, 128))
-    texture = 40 + 160 * (texture - texture.min()) / np.ptp(texture)
-    for _ in range(600):
-        x, y = (int(v) for v in rng.integers(0, TEXELS, 2))
-        size, shade = int(rng.integers(4, 40)), int(rng.integers(0, 256))
-        if rng.random() < 0.5:
-            cv2.circle(texture, (x, y), size, shade, -1)
-        else:
-            cv2.rectangle(texture, (x, y), (x + size, y + size // 2), shade, -1)
-    return texture
-
-
-def render(camera, cam_from_world: np.ndarray, textures, supersample: int = 1) -> np.ndarray:
-    """uint8 [H, W]: the nearest textured plane along each pixel's ray (through the camera's
-    distortion), the sky elsewhere; pixel centers at +0.5 like COLMAP."""
-    width, height = camera.width * supersample, camera.height * supersample
-    u, v = np.meshgrid((np.arange(width) + 0.5) / supersample, (np.arange(height) + 0.5) / supersample)
-    pixels = np.stack([u.ravel(), v.ravel()], axis=1)  # [N, 2]
-    rotation, translation = cam_from_world[:, :3], cam_from_world[:, 3]
-    directions = np.c_[camera.cam_from_img(pixels), np.ones(len(pixels))] @ rotation  # [N, 3] world
-    origin = -rotation.T @ translation
-    nearest, value = np.full(len(pixels), np.inf), np.full(len(pixels), 210.0, np.float32)
-    for axis, texture in enumerate(textures):  # the plane where coordinate `axis` is 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            distance = -origin[axis] / directions[:, axis]
-        texel = (origin + distance[:, None] * directions)[:, [a for a in range(3) if a != axis]] * (TEXELS / SIDE)
-        hit = (distance > 0) & (distance < nearest) & np.all((texel >= 0) & (texel < TEXELS - 1), axis=1)
-        maps = [texel[:, i].astype(np.float32).reshape(height, width) for i in (0, 1)]
-        nearest[hit], value[hit] = distance[hit], cv2.remap(texture, *maps, cv2.INTER_LINEAR).ravel()[hit]
-    image = cv2.resize(value.reshape(height, width), (camera.width, camera.height), interpolation=cv2.INTER_AREA)
-    return np.clip(image, 0, 255).astype(np.uint8)
-
-
-def corner_views(rng):
-    """(camera, cam_from_world [3, 4]) per view: around the corner's inside over 50 degrees,
-    each with its own focal length, principal point and radial distortion."""
-    target = np.array([SIDE / 3, SIDE / 3, SIDE / 5])
-    views = []
-    for index, azimuth in enumerate(np.deg2rad(np.linspace(20, 70, NUM_VIEWS))):
-        elevation, distance = np.deg2rad(rng.uniform(25, 40)), rng.uniform(1.3, 1.6) * SIDE
-        center = target + distance * np.array([np.cos(azimuth) * np.cos(elevation), np.sin(azimuth) * np.cos(elevation), np.sin(elevation)])
-        forward = target + rng.normal(0, 0.3, 3) - center
-        forward /= np.linalg.norm(forward)
-        right = np.cross(forward, [0.0, 0.0, 1.0])
-        right /= np.linalg.norm(right)
-        rotation = np.stack([right, np.cross(forward, right), forward])  # rows: x right, y down, z forward
-        width, height = SIZES[index % len(SIZES)]
-        focal = rng.uniform(0.9, 1.3) * max(width, height)
-        camera = pycolmap.Camera.create_from_model_name(index + 1, "SIMPLE_RADIAL", focal, width, height)
-        camera.params = [focal, width / 2 + rng.uniform(-4, 4), height / 2 + rng.uniform(-4, 4), rng.uniform(-0.05, 0.05)]
-        views.append((camera, np.c_[rotation, -rotation @ center]))
-    return views
-
-
-def write_corner_photos(folder: Path):
-    """The photos (gray, some as RGB, some JPEG; one behind a masked occluder) and masks/ in
-    `folder`; returns {name: true cam_from_world [3, 4]} and the occluder box (x0, y0, x1, y1)."""
-    rng = np.random.default_rng(0)
-    textures = [plane_texture(rng) for _ in range(3)]
-    truth = {}
-    for name, (camera, cam_from_world) in zip(NAMES, corner_views(rng)):
-        photo = render(camera, cam_from_world, textures)
-        photo = np.clip(photo * rng.uniform(0.8, 1.2) + rng.normal(0, 3, photo.shape), 0, 255).astype(np.uint8)
-        if name == MASKED:
-            box = (camera.width * 2 // 5, camera.height // 3, camera.width * 2 // 3, camera.height * 4 // 5)
-            photo[box[1]:box[3], box[0]:box[2]] = rng.integers(0, 2, (box[3] - box[1], box[2] - box[0])) * 255  # a textured passer-by
-            keep = np.ones(photo.shape, dtype=bool)
-            keep[box[1]:box[3], box[0]:box[2]] = False
-            write_image(folder / "masks" / f"{name}.png", keep)
-        write_image(folder / name, np.repeat(photo[..., None], 3, axis=2) if name.endswith(".jpg") else photo)
-        truth[name] = cam_from_world
-    write_image(folder / "masks" / "lost photo.jpg.png", np.ones((10, 10), dtype=bool))  # a mask of no photo
-    return truth, box
-
+FLAGS = ("--max-image-size", "400", "--max-num-features", "2000", "--dense.max-image-size", "64")  # small and fast
 
 def process_data(*args) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cpast_dataparser.process_data.command", "images", *map(str, args), *FLAGS],
@@ -122,7 +37,8 @@ def processed(tmp_path_factory):
     the workspace and the finished process."""
     root = tmp_path_factory.mktemp("process data")
     photos = root / "photos d'archive é"
-    truth, box = write_corner_photos(photos)
+    views, box = write_corner_photos(photos)
+    truth = {name: pose for name, (_, pose) in views.items()}
     workspace = root / "théâtre workspace"
     result = process_data("--data", photos, "--output-dir", workspace)
     assert result.returncode == 0, result.stderr
@@ -192,32 +108,25 @@ def test_workspace_holds_what_the_dataparser_reads(processed):
     assert [path.name for path in outputs.mask_filenames if path is not None] == [f"{MASKED}.png"]
 
 
-@pytest.mark.skipif(pycolmap.has_cuda, reason="this pycolmap runs dense stereo")
-def test_without_cuda_it_says_how_to_get_dense_points(processed):
-    _, _, _, workspace, result = processed
-    assert not (workspace / "dense").exists()
-    assert "no dense points written: this pycolmap has no CUDA" in result.stdout
-    assert "--pipeline.model.geometry-loss sparse" in result.stdout
+def test_dense_points_follow_the_poses_and_are_what_the_dataparser_reads(processed):
+    workspace, result = processed[3], processed[4]
+    assert "dense points in" in result.stdout and "--pipeline.model.geometry-loss sparse" not in result.stdout
+    outputs = ColmapDataParserConfig(data=workspace).setup().get_dataparser_outputs("train")
+    assert len(outputs.metadata[MetadataKey.DENSE_POINTS].positions) > 500
 
 
-@pytest.mark.skipif(pycolmap.has_cuda, reason="this pycolmap runs dense stereo")
-def test_without_cuda_dense_stereo_stops_at_the_gpu_step(processed, tmp_path):
-    """The dense path's pycolmap calls as far as a CPU build goes: the undistorted workspace is
-    written, then PatchMatch stereo (GPU) refuses."""
-    copy = Path(shutil.copytree(processed[3], tmp_path / "copy"))
+@pytest.mark.skipif(pycolmap.has_cuda, reason="this pycolmap runs COLMAP's dense stereo")
+def test_without_cuda_colmaps_stereo_stops_at_the_gpu_step(processed, tmp_path):
+    """COLMAP's dense route as far as a CPU build goes: the undistorted workspace is written,
+    then PatchMatch stereo (GPU) refuses (ns-process-data takes the torch stereo instead)."""
+    workspace, dense_folder = processed[3], tmp_path / "dense"
     with pytest.raises(ValueError, match="CUDA"):
-        dense.dense_points(copy, max_image_size=200)
-    undistorted = pycolmap.Reconstruction(str(copy / "dense" / "sparse"))
+        dense.colmap_dense_points(workspace / "sparse" / "0", workspace / "images", workspace / "masks", dense_folder,
+                                  DenseStereoConfig(max_image_size=64))
+    undistorted = pycolmap.Reconstruction(str(dense_folder / "sparse"))
     assert {camera.model.name for camera in undistorted.cameras.values()} == {"PINHOLE"}
     assert sorted(undistorted.images[i].name for i in undistorted.reg_image_ids()) == sorted(NAMES)
-    assert all((copy / "dense" / "images" / name).is_file() for name in NAMES)
-
-
-@pytest.mark.skipif(not pycolmap.has_cuda, reason="dense stereo needs a pycolmap built with CUDA")
-def test_with_cuda_dense_points_are_what_the_dataparser_reads(processed):
-    workspace = processed[3]
-    outputs = ColmapDataParserConfig(data=workspace).setup().get_dataparser_outputs("train")
-    assert len(outputs.metadata[MetadataKey.DENSE_POINTS].positions) > 1000
+    assert all((dense_folder / "images" / name).is_file() for name in NAMES)
 
 
 def test_a_second_run_keeps_the_model_unless_overwrite(processed, capsys, monkeypatch):
