@@ -35,32 +35,38 @@ def view_directions(mesh: trimesh.Trimesh, up: np.ndarray, count: int = 3) -> Li
 
 def render_mesh(mesh: trimesh.Trimesh, direction: np.ndarray, up: np.ndarray, size: int = 320, num_samples: int = 400_000) -> np.ndarray:
     """An RGB picture [size, size, 3] uint8 of the mesh seen from `direction` (white background)."""
-    image = np.full((size, size, 3), 255, dtype=np.uint8)
     if len(mesh.faces) == 0:
-        return image
+        return np.full((size, size, 3), 255, dtype=np.uint8)
     points, face_index = trimesh.sample.sample_surface(mesh, num_samples, seed=0)
-    normals = mesh.face_normals[face_index]  # [n, 3]
     if mesh.visual.kind == "vertex":
         colors = mesh.visual.vertex_colors[mesh.faces[face_index], :3].mean(axis=1) / 255.0  # [n, 3]
     else:
         colors = np.full((len(points), 3), 0.8)
     center, radius = mesh.bounds.mean(axis=0), np.linalg.norm(mesh.extents) / 2
+    return render_points(points, mesh.face_normals[face_index], colors, center, radius, direction, up, size)
+
+
+def render_points(points: np.ndarray, normals: np.ndarray, colors: np.ndarray, center: np.ndarray, radius: float,
+                  direction: np.ndarray, up: np.ndarray, size: int = 320, splat: int = 1) -> np.ndarray:
+    """An RGB picture [size, size, 3] uint8 of points [n, 3] (normals [n, 3], colors [n, 3] in
+    [0, 1]) around `center` (a sphere of `radius` fills the view), seen from `direction`, each a
+    `splat` x `splat` pixel square shaded by its normal, nearest in front (white background)."""
+    image = np.full((size, size, 3), 255, dtype=np.uint8)
     eye = center + direction / np.linalg.norm(direction) * radius * 3.0
     rotation = _look_at(eye, center, up)
     camera_points = (points - eye) @ rotation.T  # [n, 3]
     focal = size / 2 / np.tan(np.radians(20.0))
     in_front = camera_points[:, 2] > 1e-6
     pixel = camera_points[:, :2] / camera_points[:, 2:3].clip(1e-6) * focal + size / 2
-    x, y = pixel[:, 0].astype(int), pixel[:, 1].astype(int)
-    keep = in_front & (x >= 0) & (x < size) & (y >= 0) & (y < size)
-    flat = y[keep] * size + x[keep]
-    depth = camera_points[keep, 2]
-    # Nearest sample per pixel: sort by depth, far first, so later (nearer) writes win.
-    order = np.argsort(-depth)
     light = -rotation[2] + 0.5 * rotation[1] * -1
-    shading = 0.35 + 0.65 * np.abs(normals[keep] @ (light / np.linalg.norm(light)))
-    shaded = np.clip(colors[keep] * shading[:, None], 0, 1)
-    image.reshape(-1, 3)[flat[order]] = (shaded[order] * 255).astype(np.uint8)
+    shading = 0.35 + 0.65 * np.abs(normals @ (light / np.linalg.norm(light)))
+    shaded = (np.clip(colors * shading[:, None], 0, 1) * 255).astype(np.uint8)
+    offsets = np.stack(np.meshgrid(np.arange(splat), np.arange(splat)), axis=-1).reshape(-1, 1, 2)  # [splat^2, 1, 2]
+    x, y = (pixel.astype(int)[None] + offsets).reshape(-1, 2).T  # every point's splat pixels
+    point = np.tile(np.arange(len(points)), len(offsets))
+    keep = in_front[point] & (x >= 0) & (x < size) & (y >= 0) & (y < size)
+    order = np.argsort(-camera_points[point[keep], 2], kind="stable")  # far first, so that nearer writes win
+    image.reshape(-1, 3)[(y[keep] * size + x[keep])[order]] = shaded[point[keep][order]]
     return image
 
 
