@@ -86,7 +86,7 @@ class ProcessImages:
         if not self.skip_dense:
             masks = self.output_dir / "masks"
             dense.write_dense_points(self.output_dir, self.output_dir / "sparse" / "0", self.output_dir / "images",
-                                     masks if masks.is_dir() else None, self.dense)
+                                     masks if masks.is_dir() else None, self.dense, self.verbose)
 
     def _train_flags(self) -> str:
         from cpast_dataparser.process_data import dense
@@ -107,6 +107,8 @@ class ProcessDense:
     """Where to write dense/; None: the workspace itself. Another folder first gets a copy of the workspace's images/, masks/ and model (as sparse/0): a workspace ns-train reads."""
     overwrite: bool = False
     """Replace the dense/ of an earlier run (kept otherwise), and in another --output-dir its photos and model."""
+    verbose: bool = False
+    """Show COLMAP's own log (lines per photo of undistortion and fusion)."""
     stereo: Annotated[DenseStereoConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=DenseStereoConfig)
 
     def main(self) -> None:
@@ -115,7 +117,7 @@ class ProcessDense:
         self.stereo.check()
         output_dir = self.output_dir if self.output_dir is not None else self.data
         model_folder, images, masks = dense_workspace.prepare_output(self.data, output_dir, self.overwrite)
-        dense.write_dense_points(output_dir, model_folder, images, masks, self.stereo)
+        dense.write_dense_points(output_dir, model_folder, images, masks, self.stereo, self.verbose)
         print(f"done: train with  ns-train cpast-fast --data {output_dir}")
 
 

@@ -22,12 +22,14 @@ def can_run_dense_stereo() -> bool:
 
 
 def write_dense_points(output_dir: Path, model_folder: Path, images_folder: Path, masks_folder: Optional[Path],
-                       stereo: DenseStereoConfig) -> int:
+                       stereo: DenseStereoConfig, verbose: bool = False) -> int:
     """output_dir/dense (fused.ply, fused.ply.vis, the undistorted model and depth maps) from a
-    sparse model, built in a temporary folder and put in place when complete; the number of points."""
+    sparse model, built in a temporary folder and put in place when complete; the number of points.
+    COLMAP's own log (lines per photo of undistortion and fusion) only when `verbose`."""
     from cpast_dataparser.process_data.dense_workspace import install_dense
+    from cpast_dataparser.process_data.sfm import colmap_log
 
-    with tempfile.TemporaryDirectory(prefix=".ns-process-data-dense-", dir=output_dir) as work_dir:
+    with tempfile.TemporaryDirectory(prefix=".ns-process-data-dense-", dir=output_dir) as work_dir, colmap_log(verbose):
         dense = Path(work_dir) / "dense"
         if can_run_dense_stereo():
             num_points = colmap_dense_points(model_folder, images_folder, masks_folder, dense, stereo)

@@ -28,7 +28,7 @@ def reconstruct(photos_folder: Path, photos: List[Photo], work_dir: Path, camera
     """The largest pycolmap.Reconstruction of the photos; the database is work_dir/database.db."""
     database = work_dir / "database.db"
     pycolmap.set_random_seed(RANDOM_SEED)
-    with _colmap_log(verbose):
+    with colmap_log(verbose):
         num_masked = sum(photo.mask is not None for photo in photos)
         print(f"[1/3] SIFT features of {len(photos)} photos ({num_masked} with masks), at most {max_image_size} px wide or high")
         _extract_features(database, photos_folder, photos, work_dir, camera_model, CAMERA_MODES[camera_mode],
@@ -41,7 +41,7 @@ def reconstruct(photos_folder: Path, photos: List[Photo], work_dir: Path, camera
 
 
 @contextmanager
-def _colmap_log(verbose: bool):
+def colmap_log(verbose: bool):
     """COLMAP's own log only with --verbose (it writes several lines per photo)."""
     previous = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = previous if verbose else int(pycolmap.logging.FATAL)

@@ -138,6 +138,7 @@ def test_the_dataparser_reads_the_dense_points(corner):
 def test_it_shows_progress_per_photo_and_writes_previews(corner):
     workspace, views, result = corner
     assert "photometric stereo" in result.stderr and "photo/s" in result.stderr
+    assert "undistorters.cc" not in result.stderr and "fusion.cc" not in result.stderr  # COLMAP's log only with --verbose
     previews = sorted((workspace / "dense" / "stereo" / "previews").rglob("*.png"))
     assert len(previews) == len(views)
 
@@ -150,8 +151,9 @@ def test_a_second_run_keeps_dense_unless_overwrite(corner, tmp_path):
     assert result.stderr.strip() == (f"error: {workspace / 'dense'}: already there from an earlier run; pass --overwrite to "
                                      "replace it, or choose another --output-dir.")
     assert (workspace / "dense" / "fused.ply").read_bytes() == before
-    result = dense_command("--data", workspace, "--max-image-size", 64, "--overwrite")
+    result = dense_command("--data", workspace, "--max-image-size", 64, "--overwrite", "--verbose")
     assert result.returncode == 0, result.stderr
+    assert "fusion.cc" in result.stderr  # COLMAP's own log
     assert max(read_array(next((workspace / "dense" / "stereo" / "depth_maps").glob("*.geometric.bin"))).shape) <= 64
     assert not any(path.name.startswith(".ns-process-data") for path in workspace.iterdir())
 
