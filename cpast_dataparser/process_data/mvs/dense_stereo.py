@@ -63,18 +63,18 @@ class DenseStereoConfig(InstantiateConfig):
     """A source agrees only where its window matches at least this well."""
     filter_min_triangulation_angle: float = 3.0
     """Degrees; a source agrees only from at least this far apart."""
-    filter_min_num_consistent: int = 2
-    """Sources that must agree for a pixel to keep its depth."""
+    filter_min_num_consistent: int = 1
+    """Sources that must agree for a pixel to keep its depth (COLMAP: 2; fusion's two pixels check it again; docs/dense.md)."""
     filter_max_reprojection_error: float = 1.0
     """Pixels; a source agrees where its own depth maps back within this."""
-    fusion_min_num_pixels: int = 5
-    """Pixels (of all photos) that must agree for a fused point."""
-    fusion_max_reproj_error: float = 2.0
-    """Pixels."""
+    fusion_min_num_pixels: int = 2
+    """Pixels (of all photos) that must agree for a fused point (COLMAP: 5; at 400 px few photos see a spot: docs/dense.md)."""
+    fusion_max_reproj_error: float = 0.5
+    """Pixels (COLMAP: 2 at up to 2000 px; a quarter of it at 400 px)."""
     fusion_max_depth_error: float = 0.01
     """Relative."""
-    fusion_max_normal_error: float = 10.0
-    """Degrees."""
+    fusion_max_normal_error: float = 20.0
+    """Degrees (COLMAP: 10; normals of 400 px PatchMatch are noisier: docs/dense.md)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where stereo runs; auto takes CUDA when torch has it."""
     seed: int = 0
