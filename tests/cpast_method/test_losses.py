@@ -45,6 +45,7 @@ def test_eikonal_loss_is_zero_for_unit_gradients():
 
 
 def _two_image_cloud():
+    """Image 0 sees two points on the sphere of radius 0.5, image 1 two points 0.4 off it."""
     positions = np.array([[0.5, 0, 0], [0, 0.5, 0], [0, 0, 0.9], [0, 0, -0.9]], dtype=np.float32)
     return VisiblePointCloud.from_lists(positions, np.zeros((4, 3), np.uint8), [np.array([0, 1]), np.array([2, 3])])
 
@@ -54,11 +55,25 @@ def sphere_sdf(positions):
 
 
 def test_geometry_loss_uses_the_points_visible_from_one_image_of_the_batch():
-    loss = PointCloudSDFLoss(_two_image_cloud(), weight=0.1, num_points=10)
-    # A batch of rays all from image 0: its points lie on the sphere -> zero loss.
-    assert loss(sphere_sdf, torch.zeros(8, dtype=torch.long)).item() == pytest.approx(0.0, abs=1e-7)
-    # All from image 1: |0.9 - 0.5| each, times lambda.
-    assert loss(sphere_sdf, torch.ones(8, dtype=torch.long)).item() == pytest.approx(0.1 * 0.4)
+    """Each step, every point comes from one image of the batch, drawn by its share of the rays;
+    never from an image with no ray in the batch, never from two images at once."""
+    cloud = VisiblePointCloud.from_lists(np.arange(27, dtype=np.float32).reshape(9, 3), np.zeros((9, 3), np.uint8),
+                                         [np.arange(3), np.arange(3, 6), np.arange(6, 9)])  # image k sees points 3k..3k+2
+    loss = PointCloudSDFLoss(cloud, weight=0.1, num_points=60)
+    torch.manual_seed(0)
+    batch = torch.tensor([2, 0, 2, 2])  # a quarter of the rays from image 0, none from image 1
+    drawn_images = []
+    for _ in range(400):
+        drawn, sees_points = loss.sample_points(batch)
+        images = set((drawn[:, 0] / 9).long().tolist())  # point p is at (3p, 3p + 1, 3p + 2), seen by image p // 3
+        assert len(images) == 1 and bool(sees_points.all())
+        drawn_images.append(images.pop())
+    counts = np.bincount(drawn_images, minlength=3)
+    assert counts[1] == 0 and 0.18 < counts[0] / 400 < 0.32
+    # The loss of a mixed batch is the loss of one of its images, not a mix: 0 on the sphere, 0.04 off it.
+    mixed_loss = PointCloudSDFLoss(_two_image_cloud(), weight=0.1, num_points=10)
+    values = {round(mixed_loss(sphere_sdf, torch.tensor([0, 1, 0, 1])).item(), 6) for _ in range(40)}
+    assert values == {0.0, 0.04}
 
 
 def test_geometry_loss_subsamples_and_its_gradient_pulls_the_surface_to_the_points():
