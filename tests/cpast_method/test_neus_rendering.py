@@ -1,7 +1,5 @@
 """NeuS weights, sampling and the SDF field's geometric initialisation."""
 
-import math
-
 import torch
 
 from cpast_method.fields.sdf_field import SDFField
@@ -77,10 +75,20 @@ def test_geometric_init_gives_a_sphere_for_both_encodings():
 
 
 def test_sdf_gradient_is_close_to_unit_length_at_init():
-    torch.manual_seed(0)
-    field = SDFField(SDFFieldConfig(num_layers=4, hidden_dim=128), num_images=1)
-    positions = torch.nn.functional.normalize(torch.randn(256, 3), dim=-1) * 0.5
-    _, _, gradients = field.sdf_features_gradients(positions, create_graph=False)
-    cosine = (torch.nn.functional.normalize(gradients, dim=-1) * torch.nn.functional.normalize(positions, dim=-1)).sum(-1)
-    assert cosine.mean() > 0.9  # normals point outwards
-    assert math.isfinite(float(gradients.norm(dim=-1).mean()))
+    """On the initial sphere the SDF's gradient is a unit outward normal, as an exact SDF's: the
+    paper-sized frequency MLP (4 x 128 here) within 0.4 of unit length and 0.15 in the median,
+    the CPU methods' hash grid within 0.05 (measured: 0.64 to 1.04, median 0.87; 0.985 to 1.008)."""
+    configs = [
+        (SDFFieldConfig(num_layers=4, hidden_dim=128), 0.4),
+        (SDFFieldConfig(encoding="hash", num_layers=2, hidden_dim=64, skip_layers=(), geometric_feature_dim=15, hash_log2_size=14), 0.05),
+    ]
+    for config, tolerance in configs:
+        torch.manual_seed(0)
+        field = SDFField(config, num_images=1)
+        positions = torch.nn.functional.normalize(torch.randn(256, 3), dim=-1) * config.init_radius
+        _, _, gradients = field.sdf_features_gradients(positions, create_graph=False)
+        cosine = (torch.nn.functional.normalize(gradients, dim=-1) * torch.nn.functional.normalize(positions, dim=-1)).sum(-1)
+        assert cosine.mean() > 0.9 and cosine.min() > 0.8  # normals point outwards
+        lengths = gradients.norm(dim=-1)
+        assert (lengths - 1).abs().max() < tolerance, (config.encoding, lengths.min(), lengths.max())
+        assert (lengths.median() - 1).abs() < min(tolerance, 0.15), (config.encoding, lengths.median())
