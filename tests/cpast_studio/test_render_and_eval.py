@@ -196,3 +196,29 @@ def test_eval_scores_every_held_out_view_with_its_gray_flag(run_dir, pipeline, t
         height, width = int(datamanager.eval_cameras.height[index]), int(datamanager.eval_cameras.width[index])
         assert picture.shape == (height, 2 * width, 3)
     assert "img_004.jpg" in result.stdout and "mean" in result.stdout
+
+
+def test_gray_views_are_scored_in_luminance_and_color_views_in_rgb():
+    """ns-eval's comparison of one view: a gray photo records the Rec. 709 luminance of what it
+    sees, so a colored rendering with that luminance scores perfectly against it; the same pixels
+    taken for a color photo score badly, and so does a gray photo of other weights (the mean)."""
+    from types import SimpleNamespace
+
+    from cpast_studio.data.batch import BatchKey
+    from cpast_studio.scripts.eval import evaluate_view
+    from cpast_studio.utils.colors import luminance
+
+    rendered = torch.rand(12, 16, 3, generator=torch.Generator().manual_seed(0)) * torch.tensor([0.9, 0.5, 0.3]) + 0.05
+
+    def score(photo, is_gray):
+        batch = {BatchKey.IMAGE: photo, "valid": torch.ones(12, 16, dtype=torch.bool), BatchKey.IS_GRAY: torch.tensor(is_gray)}
+        datamanager = SimpleNamespace(eval_cameras=None, eval_image_batch=lambda index: batch)
+        model = SimpleNamespace(get_outputs_for_camera=lambda cameras, index: {"rgb": rendered})
+        return evaluate_view(SimpleNamespace(datamanager=datamanager, model=model), 0, "photo.png")[0]
+
+    gray_photo = luminance(rendered)[..., None].expand(-1, -1, 3)  # [h, w, 3], as the dataparser stores gray photos
+    as_gray = score(gray_photo, True)
+    assert as_gray.gray and as_gray.psnr > 60 and as_gray.ssim > 0.999
+    as_color = score(gray_photo, False)
+    assert not as_color.gray and as_color.psnr < 20
+    assert score(rendered.mean(dim=-1, keepdim=True).expand(-1, -1, 3), True).psnr < 35
