@@ -90,8 +90,10 @@ def test_both_losses_plug_into_every_sdf_method_by_flags(method):
     losses = _losses(model)
     assert {"rgb_loss", "eikonal_loss", "geometry_loss", "free_space_loss"} <= set(losses)
     assert model.config.color_loss == "luminance"
-    sum(losses.values()).backward()  # the geometry loss reaches the SDF network's weights
-    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.field.sdf_network.parameters())
+    sdf_weights = list(model.field.sdf_network.parameters())
+    for name in ("geometry_loss", "free_space_loss"):  # each of them reaches the SDF network's weights
+        gradients = torch.autograd.grad(losses[name], sdf_weights, retain_graph=True, allow_unused=True)
+        assert any(g is not None and g.abs().sum() > 0 for g in gradients), name
 
 
 @pytest.mark.parametrize("method", SDF_METHODS)
@@ -122,9 +124,9 @@ def test_dense_geometry_loss_without_dense_points_falls_back_to_the_sparse_point
 
 def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
     model = _model_from_flags("neus-w-fast", [], _metadata()).eval()
-    with torch.no_grad():  # photo 0 at +1, photo 1 at -1: the average embedding is 0
-        weight = model.field.appearance_embedding.weight
-        weight.copy_(torch.tensor([[1.0], [-1.0]]).expand_as(weight))
+    weight = model.field.appearance_embedding.weight
+    with torch.no_grad():  # photo 0 at +1, photo 1 at -0.5: the average embedding is 0.25
+        weight.copy_(torch.tensor([[1.0], [-0.5]]).expand_as(weight))
 
     def render(**metadata):
         rays = RayBundle(torch.tensor([[0.0, 0.0, -2.0]]).repeat(4, 1), torch.tensor([[0.0, 0.0, 1.0]]).repeat(4, 1),
@@ -137,6 +139,9 @@ def test_rendering_uses_the_average_appearance_unless_rays_name_a_photo():
     second = render(**{APPEARANCE_INDEX: torch.ones(4, dtype=torch.long)})
     assert not torch.allclose(first, second)
     assert not torch.allclose(average, first) and not torch.allclose(average, second)
+    with torch.no_grad():  # both photos at the average: photo 0's rendering is the average one
+        weight.copy_(torch.full_like(weight, 0.25))
+    assert torch.allclose(render(**{APPEARANCE_INDEX: torch.zeros(4, dtype=torch.long)}), average)
 
 
 @pytest.mark.parametrize("method", [*SDF_METHODS, "cpast", "cpast-fast"])
