@@ -30,6 +30,8 @@ def test_free_positions_lie_between_the_camera_and_the_points_inside_the_sphere(
     assert positions[:, 0].max().item() < 0.5 - 0.049  # never closer to the wall than the margin (rays nearly square to it)
     assert positions.norm(dim=-1).max().item() <= 1.0 + 1e-5  # never outside the scene sphere
     assert (positions[:, 0] < 0).float().mean().item() > 0.2  # the whole segment is covered, up to the sphere
+    # on segments from the camera at x = -3 to the wall's points (|y|, |z| <= 0.3 at x = 0.5): inside that cone
+    assert (positions[:, 1:].abs() <= 0.3 * (positions[:, :1] + 3.0) / 3.5 + 1e-5).all()
 
 
 def test_a_correct_surface_costs_nothing_and_a_blob_in_front_of_it_is_pushed_out():

@@ -68,13 +68,14 @@ def test_chroma_apart_from_the_appearance_is_the_same_for_every_photo_and_view()
     config = SDFFieldConfig(color_output="luminance_chroma", chroma_sees_appearance=False, geometric_feature_dim=4,
                             num_layers_color=2, hidden_dim_color=16, appearance_embedding_dim=3)
     network = ColorNetwork(config)
-    torch.nn.init.normal_(network.chroma_mlp[-1].weight)  # as after training on color photos
-    positions, normals, features = torch.randn(5, 3), torch.randn(5, 3), torch.randn(5, 4)
-    views = torch.nn.functional.normalize(torch.randn(2, 5, 3), dim=-1)
-    one = network(positions, views[0], normals, features, torch.randn(5, 3))
-    other = network(positions, views[1], normals, features, torch.randn(5, 3))  # another photo, from elsewhere
+    torch.nn.init.normal_(network.chroma_mlp[-1].weight, std=0.3)  # as after training on color photos
+    positions, normals, features = torch.randn(20, 3), torch.randn(20, 3), torch.randn(20, 4)
+    views = torch.nn.functional.normalize(torch.randn(2, 20, 3), dim=-1)
+    one = network(positions, views[0], normals, features, torch.randn(20, 3))
+    other = network(positions, views[1], normals, features, torch.randn(20, 3))  # another photo, from elsewhere
     assert not torch.allclose(luminance(one), luminance(other))  # the appearance still sets the luminance
     chroma = lambda rgb: rgb / luminance(rgb)[:, None] - 1  # noqa: E731  (the head's a u + b v)
     assert chroma(one).abs().max() > 0.01
-    unclamped = (one > 0) & (one < 1) & (other > 0) & (other < 1)
-    assert torch.allclose(chroma(one)[unclamped.all(dim=-1)], chroma(other)[unclamped.all(dim=-1)], atol=1e-6)
+    unclamped = ((one > 0) & (one < 1) & (other > 0) & (other < 1)).all(dim=-1)
+    assert unclamped.sum() >= 10  # clamped channels hide the chroma: compare where none is
+    assert torch.allclose(chroma(one)[unclamped], chroma(other)[unclamped], atol=1e-6)
