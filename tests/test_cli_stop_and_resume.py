@@ -14,6 +14,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from cpast_studio.engine.checkpoints import load_checkpoint
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 STEPS = 8
@@ -65,16 +67,24 @@ def stop_lines(stderr: str) -> list:
     return [line for line in stderr.replace("\r", "\n").splitlines() if line.strip() and not line.startswith(("Training", "Loading"))]
 
 
-def kill_after_checkpoint(checkpoints: Path, process: subprocess.Popen, after_step: int, delay: float) -> None:
-    """SIGKILL `delay` seconds after the checkpoint of `after_step` appeared (so mid-step or
-    mid-write, as it falls)."""
+def kill_while(checkpoints: Path, process: subprocess.Popen, after_step: int, writing: bool) -> list:
+    """SIGKILL once the checkpoint of `after_step` is on disk, at a moment when a checkpoint is
+    being written (its temporary .step-*.tmp file is there) or, with writing=False, when none
+    is; the process is frozen (SIGSTOP) and the folder looked at again before the kill, so the
+    kill is known to land there. Returns the folder's file names at the kill."""
     deadline = time.monotonic() + 240
-    while not any(int(p.stem[5:]) >= after_step for p in checkpoints.glob("step-*.ckpt")):
+    while True:
         assert process.poll() is None and time.monotonic() < deadline, "training ended before the kill"
-        time.sleep(0.02)
-    time.sleep(delay)
-    process.send_signal(signal.SIGKILL)
-    process.wait(timeout=30)
+        saved = any(int(p.stem[5:]) >= after_step for p in checkpoints.glob("step-*.ckpt"))
+        if saved and any(checkpoints.glob(".step-*.tmp")) == writing:
+            process.send_signal(signal.SIGSTOP)
+            names = sorted(p.name for p in checkpoints.iterdir())
+            if any(name.endswith(".tmp") for name in names) == writing:
+                process.send_signal(signal.SIGKILL)
+                process.wait(timeout=30)
+                return names
+            process.send_signal(signal.SIGCONT)  # the write began or ended meanwhile: the next moment
+        time.sleep(0.001)
 
 
 @pytest.fixture(scope="module")
@@ -133,14 +143,16 @@ def test_max_runtime_stops_in_time_and_a_run_of_days_is_warned_of(tmp_path):
     assert took < budget + 10  # the budget counts from the start (the data loading too); the rest is Python's start-up
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.1])
-def test_sigkill_then_resume_gives_the_uninterrupted_result(straight_run, tmp_path, delay):
+@pytest.mark.parametrize("writing", [True, False], ids=["inside-a-checkpoint-write", "between-writes"])
+def test_sigkill_then_resume_gives_the_uninterrupted_result(straight_run, tmp_path, writing):
     killed = ns_train(tmp_path, "killed", "--steps-per-save", 1)
-    run = tmp_path / "kill" / "neus-w-fast"
-    kill_after_checkpoint(run / "killed" / "nerfstudio_models", killed, after_step=3, delay=delay)
+    checkpoints = tmp_path / "kill" / "neus-w-fast" / "killed" / "nerfstudio_models"
+    at_kill = kill_while(checkpoints, killed, after_step=3, writing=writing)
     assert killed.returncode == -signal.SIGKILL
-    left = sorted(p.name for p in (run / "killed" / "nerfstudio_models").glob("step-*.ckpt"))
-    assert left and int(left[-1][5:14]) < STEPS - 1
-    resumed = ns_train(tmp_path, "resumed", "--load-dir", run / "killed" / "nerfstudio_models")
+    left = sorted(p.name for p in checkpoints.iterdir())
+    assert left == at_kill  # a dead write leaves its temporary file, and nothing else changed
+    latest = max(name for name in left if name.startswith("step-"))  # the last one written whole
+    assert load_checkpoint(checkpoints / latest, torch.device("cpu"))["step"] == int(latest[5:14]) < STEPS - 1
+    resumed = ns_train(tmp_path, "resumed", "--load-dir", checkpoints)
     finish(resumed)
-    assert_same_weights(final_weights(straight_run), final_weights(run / "resumed"))
+    assert_same_weights(final_weights(straight_run), final_weights(tmp_path / "kill" / "neus-w-fast" / "resumed"))
