@@ -65,8 +65,10 @@ def test_the_loss_falls_and_the_renderings_match_the_photos(trained):
 
 
 def test_the_mesh_lies_on_the_box(trained):
-    """Both ways: the mesh's surface within reach of the box (accuracy) and the box's within
-    reach of the mesh (completeness); the start, a sphere, is 13 cm from the box on average."""
+    """Both ways, the mesh's surface near the box (accuracy) and the box's near the mesh
+    (completeness): within 0.6% of the box's width on average and 1.5% at the 95th percentile
+    (measured: 0.2% and 0.6-0.8%; the start, a sphere, is 13 cm = 8% away on average; a mesh
+    mapped 2% too large into the world frame fails)."""
     scene, run = trained
     mesh = trimesh.load(run / "mesh.ply", process=False)
     accuracy = scene.distance_to_box(sample_surface(mesh, 20_000).points)
@@ -75,7 +77,7 @@ def test_the_mesh_lies_on_the_box(trained):
     in_local_metres = trimesh.Trimesh(scene.to_local(np.asarray(mesh.vertices)), mesh.faces, process=False)
     completeness = SurfaceIndex(in_local_metres).closest_points(sample_surface(box, 20_000).points, cap=1.0)[0]
     for distances in (accuracy, completeness):
-        assert np.mean(distances) < 0.01 * BOX_WIDTH and np.percentile(distances, 95) < 0.02 * BOX_WIDTH
+        assert np.mean(distances) < 0.006 * BOX_WIDTH and np.percentile(distances, 95) < 0.015 * BOX_WIDTH
 
 
 def face_samples(scene, run: Path):
