@@ -85,14 +85,14 @@ import pathlib, sys, time
 import torch
 from cpast_studio.engine.checkpoints import save_checkpoint
 
-class Hang:  # pickled inside torch.save, after the tensors' records: says so and waits for the kill
+class Hang:  # pickled by torch.save, its temporary file open: says so and waits for the kill
     def __reduce__(self):
         print("writing", flush=True)
         time.sleep(600)
 
 directory = pathlib.Path(sys.argv[1])
 save_checkpoint(directory, 1, {"step": 1, "pipeline": {"w": torch.ones(3)}}, keep_only_latest=True)
-save_checkpoint(directory, 2, {"step": 2, "pipeline": {"w": torch.zeros(2**18)}, "hang": Hang()}, keep_only_latest=True)
+save_checkpoint(directory, 2, {"step": 2, "pipeline": {"w": torch.zeros(3)}, "hang": Hang()}, keep_only_latest=True)
 """
 
 
