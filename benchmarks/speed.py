@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 import cv2  # noqa: F401  (before pycolmap: see README, PNG writes hang otherwise)
 import torch
@@ -51,8 +52,10 @@ def machine() -> dict:
             "python": platform.python_version(), "load_average": list(os.getloadavg())}
 
 
-def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: int = 0, mixed_precision: bool = False):
-    """The method's trainer on the demo scene, set up in this process, writing under output."""
+def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: int = 0, mixed_precision: bool = False,
+                  load_dir: Optional[Path] = None):
+    """The method's trainer on the demo scene, set up in this process, writing under output
+    (resumed from the checkpoint in load_dir, as --load-dir does)."""
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import prepare_config
 
@@ -61,6 +64,7 @@ def build_trainer(method: str, output: Path, rays: int, quick: bool, max_steps: 
     config.machine.device_type = "auto"
     config.max_num_iterations = max_steps or config.max_num_iterations
     config.mixed_precision = mixed_precision
+    config.load_dir = load_dir
     if rays:
         config.pipeline.datamanager.train_num_rays_per_batch = rays
     if quick:
