@@ -1,16 +1,23 @@
-"""Exports a trained surface model's mesh in the dataset's world frame (COLMAP's)."""
+"""Exports a trained surface model's mesh in the dataset's world frame (COLMAP's), or mapped
+from there into another (a LiDAR ground truth's)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
+import numpy as np
 
-from cpast_studio.exporter.marching_cubes import extract_mesh, save_mesh, transform_mesh_to_world
+from cpast_studio.exporter.marching_cubes import extract_mesh
+from cpast_studio.exporter.mesh_io import save_mesh, transform_mesh, transform_mesh_to_world
 from cpast_studio.utils.errors import CpastUserError
 
 
-def export_surface_mesh(pipeline, output_path: Path, resolution: int, block_size: int = 128) -> Path:
-    """Marching cubes over the scene sphere, vertex colors from the model, world frame."""
+def export_surface_mesh(
+    pipeline, output_path: Path, resolution: int, block_size: int = 128, output_from_world: Optional[np.ndarray] = None
+) -> Path:
+    """Marching cubes over the scene sphere, vertex colors from the model, world frame (then
+    mapped by `output_from_world` [4, 4] if given)."""
     model = pipeline.model
     functions = model.surface_functions()
     if functions is None:
@@ -30,5 +37,7 @@ def export_surface_mesh(pipeline, output_path: Path, resolution: int, block_size
     outputs = pipeline.datamanager.train_dataparser_outputs
     transform = outputs.dataparser_transform.double().numpy()
     mesh = transform_mesh_to_world(mesh, transform, float(outputs.dataparser_scale))
+    if output_from_world is not None:
+        mesh = transform_mesh(mesh, output_from_world)
     save_mesh(mesh, output_path)
     return Path(output_path)

@@ -35,9 +35,6 @@ with normals pointing towards positive SDF (outwards), so a closed mesh has posi
 from __future__ import annotations
 
 import math
-import os
-import tempfile
-from pathlib import Path
 from typing import Callable, List, NamedTuple, Optional, Tuple
 
 import numpy as np
@@ -259,40 +256,3 @@ def extract_mesh(
     if color_fn is not None:
         mesh.visual.vertex_colors = _vertex_colors(color_fn, mesh.vertices, batch_size, device)
     return mesh
-
-
-def transform_mesh_to_world(
-    mesh: trimesh.Trimesh, transform_3x4: np.ndarray, scale: float
-) -> trimesh.Trimesh:
-    """Map a mesh from the normalized frame (normalized = scale * (R @ world + t), with
-    transform_3x4 = [R | t]) back to the world frame: world = R^-1 (normalized / scale - t).
-
-    Keeps vertex colors; reverses the face winding when the map flips handedness, so normals
-    keep pointing outwards."""
-    transform_3x4 = np.asarray(transform_3x4, dtype=np.float64)
-    rotation_inverse = np.linalg.inv(transform_3x4[:, :3])  # [3, 3]
-    translation = transform_3x4[:, 3]  # [3]
-    vertices = (np.asarray(mesh.vertices) / scale - translation) @ rotation_inverse.T  # [v, 3]
-    faces = np.asarray(mesh.faces)
-    if np.linalg.det(rotation_inverse) / scale**3 < 0:
-        faces = faces[:, ::-1]
-    colors = mesh.visual.vertex_colors if mesh.visual.kind == "vertex" else None
-    faces = np.ascontiguousarray(faces)
-    return trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
-
-
-def save_mesh(mesh: trimesh.Trimesh, path: str | Path) -> None:
-    """Write the mesh as binary PLY with its vertex colors, atomically: a temporary file in
-    the same folder is renamed over path, so an existing file is never left half-written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    file_descriptor, temporary = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
-    )
-    try:
-        with os.fdopen(file_descriptor, "wb") as file:
-            file.write(mesh.export(file_type="ply", encoding="binary"))
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise

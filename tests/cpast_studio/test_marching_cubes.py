@@ -6,7 +6,8 @@ import torch
 import trimesh
 
 from cpast_studio.exporter import marching_cubes as mc
-from cpast_studio.exporter.marching_cubes import extract_mesh, save_mesh, transform_mesh_to_world
+from cpast_studio.exporter.marching_cubes import extract_mesh
+from cpast_studio.exporter.mesh_io import save_mesh, transform_mesh_to_world
 
 CENTER = torch.tensor([0.1, -0.2, 0.05])
 RADIUS = 0.5
@@ -246,3 +247,21 @@ def test_save_mesh_writes_binary_ply_with_colors(tmp_path):
     assert np.array_equal(loaded.visual.vertex_colors, mesh.visual.vertex_colors)
     save_mesh(mesh, tmp_path / "other" / "mesh.ply")  # creates missing folders
     assert (tmp_path / "other" / "mesh.ply").exists()
+
+
+def test_save_mesh_keeps_centimetres_of_georeferenced_vertices(tmp_path):
+    """A mesh ~5.8e6 m from the origin (a UTM northing) is written with double vertices, which
+    trimesh reads back to the micrometre; near the origin float32 stays."""
+    mesh = extract_mesh(sphere_sdf, position_color, resolution=16, block_size=8, progress=False)
+    offset = np.array([391_234.567, 5_819_876.543, 34.21])
+    far = trimesh.Trimesh(mesh.vertices * 30.0 + offset, mesh.faces, vertex_colors=mesh.visual.vertex_colors, process=False)
+    save_mesh(far, tmp_path / "far.ply")
+    save_mesh(mesh, tmp_path / "near.ply")
+
+    assert b"property double x" in (tmp_path / "far.ply").read_bytes()[:400]
+    assert b"property float x" in (tmp_path / "near.ply").read_bytes()[:400]
+    loaded = trimesh.load(tmp_path / "far.ply", process=False)
+    assert np.abs(loaded.vertices - far.vertices).max() < 1e-6
+    assert np.array_equal(loaded.faces, far.faces)
+    assert np.array_equal(loaded.visual.vertex_colors, far.visual.vertex_colors)
+    assert np.abs(far.vertices.astype(np.float32) - far.vertices).max() > 0.05  # what float32 would have lost
