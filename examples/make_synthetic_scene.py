@@ -15,9 +15,13 @@ masks. Written workspace:
     scene.json                          metadata: world transform, building width, evaluation box, photo styles
 
 Everything is in one random similarity-transformed "world" frame, like a
-real SfM result. Usage:
+real SfM result. `--layout heritage-recon` writes the scene as NeuralRecon-W's
+Heritage-Recon scenes are distributed instead (synthetic/heritage_recon.py: tsv
+split, config.yaml, semantic maps, a georeferenced LiDAR-like point cloud).
+Usage:
 
     python examples/make_synthetic_scene.py --output examples/theater --scene theater --seed 0
+    python examples/make_synthetic_scene.py --output /tmp/theater_hr --layout heritage-recon --gray-fraction 0
 """
 
 import argparse
@@ -35,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic.buildings import BUILDINGS  # noqa: E402
 from synthetic.colmap_writer import (  # noqa: E402
     WorldTransform, copy_model, write_fused_ply, write_fused_vis, write_photo, write_sparse_model)
+from synthetic.heritage_recon import write_heritage_recon  # noqa: E402
 from synthetic.observations import dense_cloud, sparse_cloud  # noqa: E402
 from synthetic.occluders import place_occluder  # noqa: E402
 from synthetic.render import develop, render_view, sample_lighting, sample_style  # noqa: E402
@@ -55,6 +60,8 @@ def parse_args(argv=None):
     parser.add_argument("--dense-points", type=int, default=30000)
     parser.add_argument("--sparse-points", type=int, default=1500)
     parser.add_argument("--supersample", type=int, default=2, help="rays per pixel along each axis")
+    parser.add_argument("--layout", choices=["colmap", "heritage-recon"], default="colmap",
+                        help="a COLMAP workspace, or a scene folder as NeuralRecon-W's Heritage-Recon ships them")
     return parser.parse_args(argv)
 
 
@@ -249,9 +256,13 @@ def main(argv=None):
     write_fused_vis(output / "dense" / "fused.ply.vis", dense.view_lists)
     print(f"wrote {len(sparse.points)} sparse and {len(dense.points)} dense points at {time.time() - start:.1f}s")
 
-    ground_truth_mesh(building, world).export(output / "gt_mesh.ply")
+    gt_mesh = ground_truth_mesh(building, world)
+    gt_mesh.export(output / "gt_mesh.ply")
     metadata = scene_metadata(args, building, world, views, names, styles, masks, lightings, occluders,
                               signature_fractions)
+    if args.layout == "heritage-recon":
+        metadata["heritage_recon_left_out"] = write_heritage_recon(output, args.scene, args.seed, building, world, views,
+                                                                   names, occluders, masks, gt_mesh)
     (output / "scene.json").write_text(json.dumps(metadata, indent=1, ensure_ascii=False), encoding="utf-8")
     print(f"done in {time.time() - start:.1f}s: {output}")
 

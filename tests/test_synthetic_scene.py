@@ -272,3 +272,64 @@ def test_generator_runs_with_other_options(tmp_path):
 
     colored = np.abs(chromaticity(gt_colors) - 1 / 3).sum(axis=1) > COLORED_THRESHOLD
     assert colored.any() and (gt_colors[colored, 1] > gt_colors[colored, 0]).all()  # the green copper spire
+
+
+def test_heritage_recon_layout_has_their_files(heritage_scene):
+    """`--layout heritage-recon`: the folder as NeuralRecon-W ships a scene, read here with plain
+    csv / yaml / numpy / pycolmap."""
+    import csv
+
+    import yaml
+
+    metadata = json.loads((heritage_scene / "scene.json").read_text(encoding="utf-8"))
+    assert not (heritage_scene / "images").exists() and not (heritage_scene / "sparse").exists()
+    model = pycolmap.Reconstruction(str(heritage_scene / "dense" / "sparse"))
+    names = sorted(image.name for image in model.images.values())
+    assert sorted(p.name for p in (heritage_scene / "dense" / "images").iterdir()) == names
+    with open(heritage_scene / "theater.tsv", newline="", encoding="utf-8") as file:
+        rows = list(csv.DictReader(file, delimiter="\t"))
+    assert list(rows[0]) == ["filename", "id", "split", "dataset"]
+    assert sorted(row["filename"] for row in rows) == sorted(set(names) - {metadata["heritage_recon_left_out"]})
+    assert {row["split"] for row in rows} == {"train", "test"} and {row["dataset"] for row in rows} == {"theater"}
+    image_ids = {image.name: image_id for image_id, image in model.images.items()}
+    assert any(int(row["id"]) != image_ids[row["filename"]] for row in rows)  # pseudo ids, as theirs
+
+    config = yaml.safe_load((heritage_scene / "config.yaml").read_text())
+    assert {"name", "origin", "radius", "eval_bbx", "voxel_size", "min_track_length", "sfm2gt"} <= set(config)
+    sfm2gt = np.asarray(config["sfm2gt"])
+    world = metadata["world_transform"]
+    assert np.linalg.det(sfm2gt[:3, :3]) ** (1 / 3) == pytest.approx(1 / world["scale"])  # to metres
+    assert np.abs(sfm2gt[:3, 3]).max() > 1e5  # a georeference-sized offset
+
+
+def test_heritage_recon_semantic_maps_label_the_occluders_in_ade20k(heritage_scene):
+    metadata = json.loads((heritage_scene / "scene.json").read_text(encoding="utf-8"))
+    person, car, sky, building = 12, 20, 2, 1  # ADE20K's 150-class order
+    for image in metadata["images"]:
+        labels = np.load(heritage_scene / "semantic_maps" / f"{image['name'].split('.')[0]}.npz")["arr_0"]
+        assert labels.shape == (image["height"], image["width"]) and np.issubdtype(labels.dtype, np.integer)
+        assert {sky, building} <= set(np.unique(labels).tolist())
+        occluders = {person if "person" in image["occluders"] else car} if image["occluders"] else set()
+        assert set(np.unique(labels).tolist()) & {person, car} == occluders
+
+
+def test_heritage_recon_lidar_is_points_in_the_gt_frame_around_the_building(heritage_scene):
+    """theater.ply: double-precision points only; sfm2gt maps the gt mesh (COLMAP frame) onto them
+    to their 1 cm noise, and the eval box holds most of them."""
+    import yaml
+    from scipy.spatial import cKDTree
+
+    raw = (heritage_scene / "theater.ply").read_bytes()
+    header = raw[: raw.index(b"end_header\n")].decode("ascii")
+    assert "property double x" in header and "element face" not in header
+    lidar = trimesh.load(heritage_scene / "theater.ply", process=False)
+    assert isinstance(lidar, trimesh.PointCloud)
+    config = yaml.safe_load((heritage_scene / "config.yaml").read_text())
+    sfm2gt, box = np.asarray(config["sfm2gt"]), np.asarray(config["eval_bbx"])
+    mesh = trimesh.load(heritage_scene / "gt_mesh.ply", process=False)
+    in_gt = trimesh.sample.sample_surface(mesh, 20000, seed=0)[0] @ sfm2gt[:3, :3].T + sfm2gt[:3, 3]
+    near_building = np.all((in_gt >= box[0]) & (in_gt <= box[1]), axis=1)
+    distances, _ = cKDTree(lidar.vertices).query(in_gt[near_building])
+    assert np.median(distances) < 0.1 and np.quantile(distances, 0.99) < 0.3  # 0.1 m spacing, 1 cm noise
+    inside = np.all((lidar.vertices >= box[0]) & (lidar.vertices <= box[1]), axis=1)
+    assert 0.5 < inside.mean() < 1.0  # the scan reaches a little beyond the box
