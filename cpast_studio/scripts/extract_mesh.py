@@ -1,4 +1,4 @@
-"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512"""
+"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512 [--frame gt --scene-config config.yaml]"""
 
 from __future__ import annotations
 
@@ -7,11 +7,13 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from cpast_studio.scripts.cli import run_command
+from cpast_studio.utils.errors import CpastUserError
 
 
 @dataclass
 class ExtractMesh:
-    """Extract a colored mesh (marching cubes over the scene sphere) in the COLMAP world frame."""
+    """Extract a colored mesh (marching cubes over the scene sphere) in the COLMAP world frame,
+    or with --frame gt in a Heritage-Recon scene's ground-truth frame (config.yaml's sfm2gt)."""
 
     load_config: Path
     """A run's config.yml."""
@@ -23,14 +25,25 @@ class ExtractMesh:
     """Cells per block edge; bounds memory at any resolution."""
     device_type: Optional[Literal["cpu", "cuda", "auto"]] = None
     """Device; the run's by default."""
+    frame: Literal["colmap", "gt"] = "colmap"
+    """colmap: the SfM frame the photos are posed in; gt: mapped by --scene-config's sfm2gt (a LiDAR scan's metric frame)."""
+    scene_config: Optional[Path] = None
+    """The scene's config.yaml, for --frame gt."""
 
     def main(self) -> None:
         from cpast_studio.exporter.export_mesh import export_surface_mesh
         from cpast_studio.utils.eval_utils import eval_setup
 
+        output_from_world = None
+        if self.frame == "gt":
+            from cpast_studio.evaluation.scene_config import read_scene_config
+
+            if self.scene_config is None:
+                raise CpastUserError("--frame gt needs --scene-config (the scene's config.yaml with sfm2gt)")
+            output_from_world = read_scene_config(self.scene_config).require("sfm2gt", "by --frame gt")
         _, pipeline, step = eval_setup(self.load_config, device_type=self.device_type)
-        path = export_surface_mesh(pipeline, self.output_path, self.resolution, self.block_size)
-        print(f"Mesh of step {step} written to {path}")
+        path = export_surface_mesh(pipeline, self.output_path, self.resolution, self.block_size, output_from_world)
+        print(f"Mesh of step {step} written to {path} ({'gt' if output_from_world is not None else 'COLMAP world'} frame)")
 
 
 def entrypoint() -> None:
