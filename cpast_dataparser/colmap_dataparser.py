@@ -6,6 +6,13 @@ Layout of the data folder (every path configurable):
     masks/<name>.png or masks/<stem>.png   optional, 0 = ignore (COLMAP's convention)
     dense/fused.ply + dense/fused.ply.vis  optional dense points and their visibility
 
+or a Heritage-Recon scene (heritage_recon.py): photos in dense/images, the model in dense/sparse,
+the split in <scene>.tsv (images it does not list are left out), the scene sphere in config.yaml,
+masks from the ADE20K labels of semantic_maps/.
+
+The training images can then be narrowed to the paper's regimes: `train_subset` of them, and
+`gray_fraction` of their color photos read as luminance only.
+
 Everything is computed once for all images (one normalized frame for train and eval) and
 cached; `get_dataparser_outputs(split)` then selects the split's images.
 
@@ -16,15 +23,16 @@ apply_exif_orientation=False)`, resizes it to the camera's size and undistorts i
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 import torch
 
-from cpast_dataparser import colmap_model, dataset_files, image_selection
+from cpast_dataparser import ade20k, colmap_model, dataset_files, heritage_recon, image_selection
 from cpast_dataparser.fused_points import read_fused_ply, read_visibility
 from cpast_dataparser.gray_detection import DETECTION_MAX_SIZE, is_gray_image
 from cpast_dataparser.normalization import Normalization, camera_to_worlds_from_cam_from_worlds, compute_normalization
@@ -50,6 +58,9 @@ class _Scene:
     sparse_points: ObservedPoints  # points3D and their tracks
     dense_points: Optional[ObservedPoints]  # fused.ply and fused.ply.vis; None without fused.ply
     eval_positions: np.ndarray  # [num_eval]
+    train_positions: np.ndarray  # [num_train]
+    ignored_labels: Tuple[int, ...]  # masked labels of label-map masks
+    selection: dict  # which images train, evaluate, count as gray (dataparser_images.json)
 
 
 class ColmapDataParser(DataParser):
@@ -63,11 +74,11 @@ class ColmapDataParser(DataParser):
 
     def _generate_dataparser_outputs(self, split: Split) -> DataparserOutputs:
         scene = self._load_scene()
-        train_subset = image_selection.train_subset_positions(scene.names, self.config.train_image_names, str(self.config.data))
-        selected = image_selection.split_positions(len(scene.names), scene.eval_positions, split, str(self.config.data), train_subset)
+        selected = image_selection.split_positions(len(scene.names), scene.eval_positions, split, str(self.config.data), scene.train_positions)
         metadata = {
             MetadataKey.IS_GRAY: torch.as_tensor(scene.is_gray[selected]),
             MetadataKey.SPARSE_POINTS: scene.sparse_points.for_images(selected),
+            MetadataKey.IMAGE_SELECTION: scene.selection,
         }
         metadata[MetadataKey.DENSE_POINTS_PATH] = Path(self.config.data) / self.config.dense_points_path
         if scene.dense_points is not None:
@@ -77,6 +88,7 @@ class ColmapDataParser(DataParser):
             cameras=scene.cameras[torch.as_tensor(selected)],
             scene_box=SceneBox(aabb=torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]), sphere_radius=1.0),
             mask_filenames=[scene.mask_filenames[i] for i in selected],
+            mask_ignored_labels=scene.ignored_labels,
             # float64: georeferenced models (coordinates ~1e6, scenes ~1e1) need the precision
             dataparser_transform=torch.as_tensor(scene.normalization.transform, dtype=torch.float64),
             dataparser_scale=float(scene.normalization.scale),
@@ -93,29 +105,74 @@ class ColmapDataParser(DataParser):
         _check_config(config)
         if not data.is_dir():
             raise CpastUserError(f"{data}: data folder not found.")
+        heritage = self._heritage_recon_files(data)
         model = colmap_model.read_sparse_model(colmap_model.find_model_folder(data, config.colmap_path))
+        left_out: List[str] = []
+        if heritage is not None:
+            kept = heritage_recon.kept_and_left_out([image.name for image in model.images], heritage.splits, heritage.tsv_path)
+            left_out = [image.name for image, keep in zip(model.images, kept) if not keep]
+            model = dataclasses.replace(model, images=[image for image, keep in zip(model.images, kept) if keep])
         if len(model.images) < 2:
             raise CpastUserError(f"{model.path}: only {len(model.images)} registered image(s); at least 2 are needed.")
         names = [image.name for image in model.images]
-        image_filenames = _find_images(data / config.images_path, model)
-        mask_filenames = _find_masks(data / config.masks_path, model)
+        image_filenames = _find_images(data / (config.images_path or (heritage_recon.IMAGES if heritage else Path("images"))), model)
+        ignored_labels = tuple(ade20k.label_ids(config.mask_labels, str(data))) if heritage else ()
+        mask_filenames = _find_masks(data / config.masks_path, model) if heritage is None else _find_semantic_maps(data, model, ignored_labels)
         camera_to_worlds = camera_to_worlds_from_cam_from_worlds(np.stack([image.cam_from_world for image in model.images]))
-        normalization = self._normalization(model, camera_to_worlds)
+        normalization = self._normalization(model, camera_to_worlds, None if heritage is None else heritage.scene_config)
+        eval_names = config.eval_image_names or ([n for n in names if heritage.splits[n] == "test"] if heritage else [])
+        eval_positions = image_selection.eval_positions(names, eval_names, config.eval_every_n, str(data))
+        is_gray = self._gray_flags(names, image_filenames, mask_filenames, ignored_labels)
+        train_positions, turned = self._training_positions(names, eval_positions, is_gray)
+        is_gray[turned] = True
+        selection = {
+            "layout": "heritage-recon" if heritage else "colmap",
+            "train": [names[i] for i in train_positions], "eval": [names[i] for i in eval_positions],
+            "gray": [names[i] for i in train_positions if is_gray[i]], "turned_gray": [names[i] for i in turned],
+            "left_out": left_out, "train_subset": config.train_subset, "gray_fraction": config.gray_fraction,
+            "selection_seed": config.selection_seed,
+        }
+        print(_describe(data, selection))
         return _Scene(
             names=names,
             image_filenames=image_filenames,
             mask_filenames=mask_filenames,
             cameras=_cameras(model, normalization.poses_to_normalized(camera_to_worlds), config.max_image_size),
-            is_gray=self._gray_flags(names, image_filenames, mask_filenames),
+            is_gray=is_gray,
             normalization=normalization,
             sparse_points=_sparse_points(model, normalization),
             dense_points=self._dense_points(model, names, normalization),
-            eval_positions=image_selection.eval_positions(names, config.eval_image_names, config.eval_every_n, str(data)),
+            eval_positions=eval_positions,
+            train_positions=train_positions,
+            ignored_labels=ignored_labels,
+            selection=selection,
         )
 
-    def _normalization(self, model: colmap_model.SparseModel, camera_to_worlds: np.ndarray) -> Normalization:
+    def _heritage_recon_files(self, data: Path) -> Optional[heritage_recon.HeritageReconFiles]:
+        layout = self.config.layout
+        if layout == "heritage-recon" or (layout == "auto" and heritage_recon.is_heritage_recon(data)):
+            return heritage_recon.read_heritage_recon_files(data)
+        return None
+
+    def _training_positions(self, names: List[str], eval_positions: np.ndarray, is_gray: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Positions of the training images (train_image_names, then train_subset of them) and of
+        the color ones among them that gray_fraction turns gray."""
+        config, source = self.config, str(self.config.data)
+        named = image_selection.train_subset_positions(names, config.train_image_names, source)
+        train = image_selection.split_positions(len(names), eval_positions, "train", source, named)
+        subset_rng, gray_rng = np.random.default_rng(config.selection_seed).spawn(2)
+        if config.train_subset > 0:
+            train = image_selection.subset_of_train(train, is_gray, config.train_subset, subset_rng, source)
+        turned = image_selection.turned_gray(train, is_gray, config.gray_fraction, gray_rng)
+        return train, turned
+
+    def _normalization(self, model: colmap_model.SparseModel, camera_to_worlds: np.ndarray, scene_config) -> Normalization:
         if not np.all(np.isfinite(model.point_positions)):
             raise CpastUserError(f"{model.path}: some 3D points are NaN or infinite.")
+        center, radius = self.config.scene_center, self.config.scene_radius
+        if scene_config is not None:  # NeuralRecon-W's scene sphere, unless set by hand
+            center = center if center is not None else scene_config.origin
+            radius = radius if radius is not None else scene_config.radius
         return compute_normalization(
             model.point_positions,
             model.track_lengths,
@@ -123,18 +180,20 @@ class ColmapDataParser(DataParser):
             radius_percentile=self.config.scene_radius_percentile,
             radius_margin=self.config.scene_radius_margin,
             orient_up=self.config.orient_up,
-            center_override=self.config.scene_center,
-            radius_override=self.config.scene_radius,
+            center_override=center,
+            radius_override=radius,
             source=str(model.path),
         )
 
-    def _gray_flags(self, names: List[str], image_filenames: List[Path], mask_filenames: List[Optional[Path]]) -> np.ndarray:
+    def _gray_flags(
+        self, names: List[str], image_filenames: List[Path], mask_filenames: List[Optional[Path]], ignored_labels: Tuple[int, ...]
+    ) -> np.ndarray:
         """Detected once per image on a small decode (masked-out pixels do not count), then the
         user's overrides."""
         detected = []
         for image_path, mask_path in zip(image_filenames, mask_filenames):
             image = read_image(image_path, apply_exif_orientation=False, max_size=DETECTION_MAX_SIZE)
-            keep = read_mask(mask_path) if mask_path is not None and image.ndim == 3 else None
+            keep = read_mask(mask_path, ignored_labels=ignored_labels) if mask_path is not None and image.ndim == 3 else None
             detected.append(is_gray_image(image, keep))
         flags = image_selection.gray_flags_with_overrides(
             detected, names, self.config.gray_image_names, self.config.color_image_names, str(self.config.data)
@@ -172,6 +231,23 @@ def _check_config(config: ColmapDataParserConfig) -> None:
         raise CpastUserError(f"{config.data}: scene_radius_margin must be positive, got {config.scene_radius_margin}.")
     if config.scene_radius is not None and not config.scene_radius > 0.0:
         raise CpastUserError(f"{config.data}: scene_radius must be positive, got {config.scene_radius}.")
+    if config.train_subset < 0:
+        raise CpastUserError(f"{config.data}: train_subset must be >= 0 (0: every training image), got {config.train_subset}.")
+    if not 0.0 <= config.gray_fraction <= 1.0:
+        raise CpastUserError(f"{config.data}: gray_fraction must be in [0, 1], got {config.gray_fraction}.")
+
+
+def _describe(data: Path, selection: dict) -> str:
+    """One line on what trains: the split, what the tsv left out, the regimes."""
+    line = f"{data}: {selection['layout']} layout, {len(selection['train'])} training and {len(selection['eval'])} eval images"
+    if selection["left_out"]:
+        line += f", {len(selection['left_out'])} left out (not in the tsv)"
+    if selection["train_subset"]:
+        line += f"; train_subset {selection['train_subset']} (seed {selection['selection_seed']})"
+    line += f"; {len(selection['gray'])} of the training images read as gray"
+    if selection["turned_gray"]:
+        line += f" ({len(selection['turned_gray'])} color ones turned gray by gray_fraction {selection['gray_fraction']})"
+    return line
 
 
 def _find_images(images_folder: Path, model: colmap_model.SparseModel) -> List[Path]:
@@ -193,6 +269,18 @@ def _find_masks(masks_folder: Path, model: colmap_model.SparseModel) -> List[Opt
         print(f"warning: {masks_folder}: {len(unused)} mask(s) for no image of the COLMAP model, ignored "
               f"(e.g. {unused[0].name})", file=sys.stderr)
     return masks
+
+
+def _find_semantic_maps(data: Path, model: colmap_model.SparseModel, ignored_labels: Tuple[int, ...]) -> List[Optional[Path]]:
+    """Each image's semantic map or None (all None when no label is masked); a map must have its
+    camera's aspect ratio."""
+    if not ignored_labels:
+        return [None] * len(model.images)
+    maps = heritage_recon.semantic_map_files(data, [image.name for image in model.images])
+    for image, path in zip(model.images, maps):
+        if path is not None:
+            dataset_files.check_size_matches_camera(path, (image.intrinsics.width, image.intrinsics.height), what="semantic map")
+    return maps
 
 
 def _sparse_points(model: colmap_model.SparseModel, normalization: Normalization) -> ObservedPoints:

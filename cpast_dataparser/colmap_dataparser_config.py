@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List, Optional, Tuple
+from typing import List, Literal, Optional, Tuple
 
 from cpast_studio.configs.base_config import Target
 from cpast_studio.data.dataparsers.base_dataparser import DataParserConfig
@@ -14,15 +14,19 @@ from cpast_studio.plugins.registry import DataParserSpecification
 
 @dataclass
 class ColmapDataParserConfig(DataParserConfig):
-    """COLMAP dataset (as written by `ns-process-data images` or COLMAP itself)."""
+    """COLMAP dataset (as written by `ns-process-data images` or COLMAP itself), or a Heritage-Recon scene (NeuralRecon-W's)."""
 
     _target: Target = "cpast_dataparser.colmap_dataparser:ColmapDataParser"
+    layout: Literal["auto", "colmap", "heritage-recon"] = "auto"
+    """auto: heritage-recon when dense/images lies beside a <scene>.tsv or config.yaml (and no images/), else colmap."""
     colmap_path: Optional[Path] = None
     """Sparse model folder, relative to data; None searches sparse/0, sparse, dense/sparse (the usual places)."""
-    images_path: Path = Path("images")
-    """Photos folder, relative to data; 'images' is where COLMAP and ns-process-data put them."""
+    images_path: Optional[Path] = None
+    """Photos folder, relative to data; None: images (where COLMAP and ns-process-data put them), dense/images for heritage-recon."""
     masks_path: Path = Path("masks")
-    """Masks folder (masks/<image name>.png or masks/<stem>.png, 0 = ignore); 'masks' is COLMAP's layout."""
+    """Masks folder (masks/<image name>.png or masks/<stem>.png, 0 = ignore); 'masks' is COLMAP's layout (heritage-recon: semantic_maps/)."""
+    mask_labels: List[str] = field(default_factory=lambda: ["person", "car", "bicycle", "minibike"])
+    """heritage-recon: ADE20K classes of semantic_maps/<stem>.npz left out of training (NeuralRecon-W's ray mask list); empty masks nothing."""
     dense_points_path: Path = Path("dense/fused.ply")
     """Dense point cloud, relative to data; dense/fused.ply is where `colmap stereo_fusion` writes it."""
     dense_visibility_path: Optional[Path] = None
@@ -40,11 +44,17 @@ class ColmapDataParserConfig(DataParserConfig):
     train_image_names: List[str] = field(default_factory=list)
     """Train on these images only (COLMAP image names; e.g. a 10-view subset); empty trains on every non-eval image."""
     eval_every_n: int = 0
-    """Every n-th image (from the first) is an eval image; 0 trains on all, as archival photo sets are too small to spare views."""
+    """Every n-th image (from the first) is an eval image; 0 trains on all, as archival photo sets are too small to spare views (heritage-recon: the tsv's split)."""
+    train_subset: int = 0
+    """Train on this many of the training images (the paper's 10 and 90), drawn with selection_seed, one in color at least; 0 trains on all."""
+    gray_fraction: float = 0.0
+    """Share of the color training images read as luminance only (the paper's 0.9), drawn with selection_seed; below 1, one stays in color."""
+    selection_seed: int = 0
+    """Seed of the train_subset and gray_fraction draws (the chosen names go to the run's dataparser_images.json)."""
     scene_center: Optional[Tuple[float, float, float]] = None
-    """Center of the scene sphere in COLMAP world units; None takes the median of the well-triangulated sparse points."""
+    """Center of the scene sphere in COLMAP world units; None takes config.yaml's origin (heritage-recon), else the median of the well-triangulated sparse points."""
     scene_radius: Optional[float] = None
-    """Radius of the scene sphere in COLMAP world units (used as is, no margin); None derives it from the sparse points."""
+    """Radius of the scene sphere in COLMAP world units (used as is, no margin); None takes config.yaml's radius (heritage-recon), else derives it from the sparse points."""
     scene_radius_percentile: float = 0.99
     """Share of the sparse points the sphere must reach before the margin (far outliers, past Tukey's fence, left out): 0.95 cut the generated chapel's spire, 5.5% of its scored surface (F1 at 1% 64.2 -> 67.0 with 0.99; the demo 74.1 -> 77.2)."""
     scene_radius_margin: float = 1.1
@@ -55,5 +65,5 @@ class ColmapDataParserConfig(DataParserConfig):
 
 colmap_dataparser = DataParserSpecification(
     config=ColmapDataParserConfig(),
-    description="COLMAP dataset: sparse model, photos, optional masks and dense fused.ply points.",
+    description="COLMAP dataset: sparse model, photos, optional masks and dense fused.ply points; or a Heritage-Recon scene.",
 )

@@ -75,3 +75,26 @@ def gray_flags_with_overrides(
         elif name in color_names:
             flags[position] = False
     return flags
+
+
+def subset_of_train(train: np.ndarray, is_gray: np.ndarray, count: int, rng: np.random.Generator, source: str) -> np.ndarray:
+    """`count` of the training positions `train`, drawn at random, with at least one color photo
+    (is_gray [num_images] False) when the training photos have one; sorted."""
+    if count > len(train):
+        raise CpastUserError(f"{source}: train_subset {count} is more than the {len(train)} training images.")
+    order = rng.permutation(train)
+    chosen = order[:count]
+    color = order[~is_gray[order]]
+    if len(color) and not np.any(~is_gray[chosen]):
+        chosen[-1] = color[0]  # the paper's regimes keep a color photo for the color loss
+    return np.sort(chosen)
+
+
+def turned_gray(train: np.ndarray, is_gray: np.ndarray, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """round(fraction x the color ones) of the training positions `train`, drawn at random, to be
+    read as luminance only; below fraction 1 at least one color photo stays. Sorted."""
+    color = train[~is_gray[train]]
+    count = int(round(fraction * len(color)))
+    if fraction < 1.0:
+        count = min(count, len(color) - 1)
+    return np.sort(rng.permutation(color)[:max(count, 0)])

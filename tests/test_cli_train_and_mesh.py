@@ -90,3 +90,35 @@ def test_bad_data_folder_is_one_line_and_exit_2(tmp_path):
     result = run_script("ns-train", "neus-w-fast", "--data", tmp_path / "missing", check=False)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [f"error: {tmp_path / 'missing'}: data folder not found"]
+
+
+def test_heritage_recon_scene_trains_its_regime_and_meshes_in_the_gt_frame(heritage_scene, tmp_path):
+    """ns-train on a Heritage-Recon folder (found from its files) with the paper's regime flags:
+    the choice lands in config.yml and dataparser_images.json, the log says what trains and what
+    the semantic maps mask; ns-extract-mesh --frame gt maps the mesh by sfm2gt, in doubles."""
+    import yaml
+
+    result = run_script(
+        "ns-train", "neus-w-fast", "--data", heritage_scene, "--output-dir", tmp_path, "--timestamp", "hr",
+        "--max-num-iterations", 2, "--vis", "none", "--machine.device-type", "cpu", "--mesh-resolution", 0,
+        "--pipeline.datamanager.train-num-rays-per-batch", 64, "--steps-per-eval-batch", 0,
+        "--pipeline.datamanager.dataparser.train-subset", 3, "--pipeline.datamanager.dataparser.gray-fraction", 0.9,
+    )
+    run = tmp_path / "theater" / "neus-w-fast" / "hr"
+    selection = json.loads((run / "dataparser_images.json").read_text(encoding="utf-8"))
+    assert selection["layout"] == "heritage-recon" and len(selection["train"]) == 3 and len(selection["eval"]) == 1
+    assert len(selection["turned_gray"]) == 2 and len(selection["left_out"]) == 1
+    saved = (run / "config.yml").read_text()
+    assert "gray_fraction: 0.9" in saved and "train_subset: 3" in saved
+    assert "3 training and 1 eval images, 1 left out (not in the tsv)" in result.stdout
+    assert "Loading eval images: masks take out" in result.stdout
+
+    run_script("ns-extract-mesh", "--load-config", run / "config.yml", "--output-path", tmp_path / "sfm.ply", "--resolution", 24)
+    run_script("ns-extract-mesh", "--load-config", run / "config.yml", "--output-path", tmp_path / "gt.ply", "--resolution", 24,
+               "--frame", "gt", "--scene-config", heritage_scene / "config.yaml")
+    sfm2gt = np.asarray(yaml.safe_load((heritage_scene / "config.yaml").read_text())["sfm2gt"])
+    in_sfm = trimesh.load(tmp_path / "sfm.ply", process=False)
+    in_gt = trimesh.load(tmp_path / "gt.ply", process=False)
+    assert b"property double x" in (tmp_path / "gt.ply").read_bytes()[:300]
+    assert np.abs(in_gt.vertices - (in_sfm.vertices @ sfm2gt[:3, :3].T + sfm2gt[:3, 3])).max() < 1e-3  # float32 sfm.ply
+    assert np.array_equal(in_gt.visual.vertex_colors, in_sfm.visual.vertex_colors)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -23,6 +23,7 @@ from cpast_studio.utils.progress import progress_bar
 class LoadedImage:
     rgb: np.ndarray  # uint8 [height, width, 3]; a gray photo holds its luminance in all channels
     valid: np.ndarray  # bool [height, width]: not masked out and inside the undistorted image
+    num_masked: int = 0  # pixels its mask takes out (at the camera's size, before undistortion)
 
 
 def _as_rgb(image: np.ndarray, is_gray: bool) -> np.ndarray:  # -> uint8 [h, w, 3]
@@ -37,30 +38,39 @@ def _as_rgb(image: np.ndarray, is_gray: bool) -> np.ndarray:  # -> uint8 [h, w, 
 
 
 def load_image(
-    image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool
+    image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool,
+    ignored_labels: Sequence[int] = (),
 ) -> LoadedImage:
-    """The photo at the camera's (possibly reduced) size with distortion removed."""
+    """The photo at the camera's (possibly reduced) size with distortion removed; `ignored_labels`
+    are masked where the mask is a label map."""
     width, height = int(cameras.width[index]), int(cameras.height[index])
     # Pixels as stored, as COLMAP reads them (it ignores EXIF orientation).
     rgb = resize_image(_as_rgb(read_image(image_path, apply_exif_orientation=False), is_gray), width, height)
     valid = np.ones((height, width), dtype=np.uint8)
     if mask_path is not None:
-        mask = read_mask(mask_path)
+        mask = read_mask(mask_path, ignored_labels=ignored_labels)
         valid = resize_image(mask.astype(np.uint8), width, height, nearest=True)
+    num_masked = int(valid.size - np.count_nonzero(valid))
     intrinsics = cameras.intrinsics_matrix(index)
     distortion = cameras.distortion_params[index].numpy()
     rgb = undistort_image(rgb, intrinsics, distortion)
     valid = undistort_image(valid, intrinsics, distortion, nearest=True)
-    return LoadedImage(rgb=rgb, valid=valid.astype(bool))
+    return LoadedImage(rgb=rgb, valid=valid.astype(bool), num_masked=num_masked)
 
 
 def load_split_images(outputs: DataparserOutputs, description: str) -> List[LoadedImage]:
+    """The split's photos; says how many pixels its masks take out."""
     is_gray = outputs.metadata.get(MetadataKey.IS_GRAY)
     masks = outputs.mask_filenames or [None] * len(outputs.image_filenames)
     images = []
     for index in progress_bar(range(len(outputs.image_filenames)), description):
         gray = bool(is_gray[index]) if is_gray is not None else False
-        images.append(load_image(outputs.image_filenames[index], masks[index], outputs.cameras, index, gray))
+        images.append(load_image(outputs.image_filenames[index], masks[index], outputs.cameras, index, gray, outputs.mask_ignored_labels))
+    masked = sum(image.num_masked for image in images)
+    if any(mask is not None for mask in masks):
+        total = sum(image.valid.size for image in images)
+        print(f"{description}: masks take out {masked} of {total} pixels ({100 * masked / total:.2f}%), "
+              f"in {sum(image.num_masked > 0 for image in images)} of {len(images)} photos")
     return images
 
 

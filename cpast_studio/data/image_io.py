@@ -3,6 +3,10 @@
 `read_image` returns uint8 [H, W] for single-channel files (gray, gray + alpha, 16-bit gray) and
 uint8 [H, W, 3] RGB for everything else (RGB, RGBA, palette, CMYK, 16-bit color).
 
+Masks are 8-bit images (0 = ignore, COLMAP's convention) or label maps: `.npz` files whose
+`arr_0` holds one class id per pixel (semantic segmentation, as NeuralRecon-W's
+prepare_semantic_maps.py writes ADE20K labels), where the pixels of the ignored labels are masked.
+
 EXIF orientation: `read_image(path)` applies it (the photo as a viewer shows it). COLMAP does
 NOT: its poses and camera sizes refer to the pixels as stored in the file, so code that pairs
 pixels with COLMAP cameras must call `read_image(path, apply_exif_orientation=False)`.
@@ -11,8 +15,9 @@ pixels with COLMAP cameras must call `read_image(path, apply_exif_orientation=Fa
 from __future__ import annotations
 
 import io
+import zipfile
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 import cv2  # imported before anything imports pycolmap (PNG writes break otherwise)
 import numpy as np
@@ -21,6 +26,7 @@ from PIL import Image
 from cpast_studio.utils.errors import CpastUserError
 
 EXIF_ORIENTATION_TAG = 0x0112
+LABEL_MAP_SUFFIX = ".npz"
 # PIL modes of files that store one channel (plus, for LA, an alpha channel).
 SINGLE_CHANNEL_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"}
 # JPEG decoders can decode at 1/2, 1/4 and 1/8 size directly (much faster than full size).
@@ -55,6 +61,9 @@ def read_image_size(path: Path) -> Tuple[int, int]:
     path = Path(path)
     if not path.is_file():
         raise CpastUserError(f"{path}: image file not found.")
+    if path.suffix.lower() == LABEL_MAP_SUFFIX:
+        height, width = _label_map_shape(path)
+        return width, height
     try:
         with Image.open(path) as image:  # reads the header only
             return image.size
@@ -66,10 +75,13 @@ def read_image_size(path: Path) -> Tuple[int, int]:
     return image.shape[1], image.shape[0]
 
 
-def read_mask(path: Path, apply_exif_orientation: bool = False) -> np.ndarray:
+def read_mask(path: Path, apply_exif_orientation: bool = False, ignored_labels: Sequence[int] = ()) -> np.ndarray:
     """bool [H, W]: True where pixels are kept (value > 0, COLMAP's convention; first channel of
-    a multi-channel file). Orientation is left as stored, like COLMAP reads masks."""
+    a multi-channel file; for a label map, a label not in `ignored_labels`). Orientation is left
+    as stored, like COLMAP reads masks."""
     path = Path(path)
+    if path.suffix.lower() == LABEL_MAP_SUFFIX:
+        return ~np.isin(read_label_map(path), np.asarray(ignored_labels, dtype=np.int64))
     image = cv2.imdecode(_read_file_bytes(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CpastUserError(f"{path}: not a readable mask image (corrupt or unsupported format).")
@@ -79,6 +91,32 @@ def read_mask(path: Path, apply_exif_orientation: bool = False) -> np.ndarray:
     if apply_exif_orientation:
         mask = apply_orientation(mask, _probe_header(_read_file_bytes(path))[2])
     return mask
+
+
+def read_label_map(path: Path) -> np.ndarray:
+    """int [H, W]: the class ids in a label map's arr_0."""
+    try:
+        with np.load(path) as archive:
+            labels = archive["arr_0"]
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise CpastUserError(f"{path}: not a label map (.npz with an arr_0 array: {type(error).__name__})") from error
+    if labels.ndim != 2 or not np.issubdtype(labels.dtype, np.integer):
+        raise CpastUserError(f"{path}: arr_0 must be a 2-D array of integer labels, got {labels.dtype} {labels.shape}")
+    return labels
+
+
+def _label_map_shape(path: Path) -> Tuple[int, ...]:
+    """arr_0's shape from its .npy header, without decompressing the labels."""
+    try:
+        with zipfile.ZipFile(path) as archive, archive.open("arr_0.npy") as array:
+            major, _ = np.lib.format.read_magic(array)
+            read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+            shape, _, _ = read_header(array)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise CpastUserError(f"{path}: not a label map (.npz with an arr_0 array: {type(error).__name__})") from error
+    if len(shape) != 2:
+        raise CpastUserError(f"{path}: arr_0 must be a 2-D array of labels, got shape {shape}")
+    return shape
 
 
 def write_image(path: Path, image: np.ndarray) -> None:

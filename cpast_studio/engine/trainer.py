@@ -75,7 +75,9 @@ class Trainer:
             return
         self.base_dir.mkdir(parents=True, exist_ok=True)
         save_config(self.config, self.base_dir / "config.yml")
-        self.pipeline.datamanager.train_dataparser_outputs.save_dataparser_transform(self.base_dir / "dataparser_transforms.json")
+        train_outputs = self.pipeline.datamanager.train_dataparser_outputs
+        train_outputs.save_dataparser_transform(self.base_dir / "dataparser_transforms.json")
+        train_outputs.save_image_selection(self.base_dir / "dataparser_images.json")
         if self.config.vis == "viewer":
             from cpast_studio.viewer.viewer import Viewer
 

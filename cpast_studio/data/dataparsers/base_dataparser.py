@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Dict, List, Literal, Optional
+from typing import TYPE_CHECKING, Any, Dict, List, Literal, Optional, Tuple
 
 import numpy as np
 
@@ -28,6 +28,7 @@ class MetadataKey:
     DENSE_POINTS_PATH = "dense_points_path"  # Path where the dense points are (or were looked for)
     SPARSE_POINTS = "sparse_points"  # VisiblePointCloud from points3D and their tracks
     CAMERA_CENTERS = "camera_centers"  # float [num_images, 3]: where each photo was taken (added by the pipeline)
+    IMAGE_SELECTION = "image_selection"  # JSON-ready dict: which photos train, evaluate, count as gray (dataparser_images.json)
 
 
 @dataclass
@@ -38,7 +39,9 @@ class DataparserOutputs:
     cameras: Cameras
     scene_box: SceneBox
     mask_filenames: Optional[List[Optional[Path]]] = None
-    """Per image, a mask (0 = ignore) or None."""
+    """Per image, a mask (0 = ignore; or a .npz label map) or None."""
+    mask_ignored_labels: Tuple[int, ...] = ()
+    """The labels masked out where a mask is a label map (semantic segmentation)."""
     dataparser_transform: Optional[Tensor] = None
     """[3, 4]: normalized = dataparser_scale * (transform @ [world; 1])."""
     dataparser_scale: float = 1.0
@@ -61,6 +64,13 @@ class DataparserOutputs:
         path.parent.mkdir(parents=True, exist_ok=True)
         payload = {"transform": self.dataparser_transform.tolist(), "scale": float(self.dataparser_scale)}
         path.write_text(json.dumps(payload, indent=2))
+
+    def save_image_selection(self, path: Path) -> None:
+        """The dataparser's record of the photos it chose, if it keeps one (dataparser_images.json)."""
+        selection = self.metadata.get(MetadataKey.IMAGE_SELECTION)
+        if selection is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(selection, indent=1, ensure_ascii=False), encoding="utf-8")
 
 
 def transform_normalized_to_world(points: np.ndarray, transform: np.ndarray, scale: float) -> np.ndarray:
