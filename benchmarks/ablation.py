@@ -6,6 +6,7 @@ at 10 views and at all views, 90% of them gray.
     python benchmarks/ablation.py --scenes theater --steps 300
     python benchmarks/ablation.py --settings "+ Dense geo" --keep-other-rows   # redo some rows
     python benchmarks/ablation.py --rescore     # score the last run's meshes again (new ground truth)
+    python benchmarks/ablation.py --layout heritage-recon --scenes theater   # the paper's own route, below
 
 Every setting trains `neus-w-fast` for the same number of steps with only the losses changed
 (`cpast-fast` is the last row; the geometry losses use its lambda and draw), extracts its mesh, and
@@ -14,6 +15,12 @@ cropped to the scene's evaluation box (the building from the ground to its top, 
 width), thresholds as fractions of the building's width. Writes, under
 benchmarks/results/: ablation.md (the table), ablation.json, and ablation_<scene>_<regime>.png
 (the meshes side by side).
+
+`--layout heritage-recon` generates the scene as NeuralRecon-W ships Heritage-Recon (all photos
+in color, a tsv split, semantic maps, a LiDAR-like gt in a georeferenced frame) and trains the
+paper's regimes with the dataparser's own flags (train_subset 10 or all, gray_fraction 0.9);
+each mesh is scored with NeuralRecon-W's protocol at the paper's 0.1 / 0.2 / 0.3 m against the
+LiDAR points, and with the default one against the gt mesh. Results: ablation_heritage_recon.*.
 """
 
 from __future__ import annotations
@@ -42,21 +49,35 @@ SETTINGS = {  # name -> (color loss, geometry loss, free-space loss): the paper'
     "Ours (cpast-fast)": ("luminance", "dense", True),
 }
 RELATIVE_THRESHOLDS = (0.005, 0.01, 0.02)  # low / medium / high, fractions of the building width
+METRE_THRESHOLDS = (0.1, 0.2, 0.3)  # the paper's low / medium / high on Brandenburg Gate, for --layout heritage-recon
+HERITAGE_GRAY_FRACTION = 0.9  # the paper's: 90% of the (color) photos turned gray
 
 
-def scene_folder(name: str, cache: Path) -> Path:
-    if name == "theater":
+def scene_folder(name: str, cache: Path, layout: str) -> Path:
+    if name == "theater" and layout == "colmap":
         return REPO / "examples" / "theater"
-    folder = cache / name
+    folder = cache / (name if layout == "colmap" else f"{name}_heritage_recon")
     if not (folder / "scene.json").is_file() or "eval_box" not in json.loads((folder / "scene.json").read_text()):
-        subprocess.run([sys.executable, str(REPO / "examples" / "make_synthetic_scene.py"), "--output", str(folder), "--scene", name, "--seed", "1"], check=True)
+        extra = [] if layout == "colmap" else ["--layout", layout, "--gray-fraction", "0"]
+        seed = "0" if name == "theater" else "1"
+        subprocess.run([sys.executable, str(REPO / "examples" / "make_synthetic_scene.py"), "--output", str(folder),
+                        "--scene", name, "--seed", seed, *extra], check=True)
     return folder
 
 
-def load_scene(name: str, work_dir: Path) -> tuple:
-    """The scene's folder, its scene.json and its ground-truth mesh."""
-    scene_dir = scene_folder(name, work_dir / "scenes")
-    return scene_dir, json.loads((scene_dir / "scene.json").read_text()), trimesh.load(scene_dir / "gt_mesh.ply", process=False)
+def load_scene(name: str, work_dir: Path, layout: str = "colmap") -> tuple:
+    """The scene's folder, its scene.json, its ground-truth mesh and, for heritage-recon, its
+    config.yaml and LiDAR points in the evaluation box."""
+    scene_dir = scene_folder(name, work_dir / "scenes", layout)
+    scene = json.loads((scene_dir / "scene.json").read_text())
+    lidar = None
+    if layout == "heritage-recon":
+        from cpast_studio.evaluation.neuralrecon_w import load_gt_points
+        from cpast_studio.evaluation.scene_config import read_scene_config
+
+        config = read_scene_config(scene_dir / "config.yaml")
+        lidar = (config, load_gt_points(scene_dir / f"{name}.ply", config.eval_bbx, 0, 0)[0])
+    return scene_dir, scene, trimesh.load(scene_dir / "gt_mesh.ply", process=False), lidar
 
 
 def ten_view_subset(scene: dict) -> list:
@@ -67,7 +88,15 @@ def ten_view_subset(scene: dict) -> list:
     return picks + [color[0]]
 
 
-def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, free_space: bool, steps: int, train_names: list) -> Path:
+def regime_options(layout: str, regime: str, scene: dict) -> dict:
+    """The dataparser options of a regime: named photos for the COLMAP demo scenes; the paper's
+    own draw (train_subset, gray_fraction) on a Heritage-Recon scene."""
+    if layout == "colmap":
+        return {"train_image_names": ten_view_subset(scene) if regime == "10" else []}
+    return {"train_subset": 10 if regime == "10" else 0, "gray_fraction": HERITAGE_GRAY_FRACTION}
+
+
+def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str, free_space: bool, steps: int, dataparser_options: dict) -> Path:
     from cpast_method.cpast_methods import with_color_appearance_loss
     from cpast_studio.plugins.registry import discover_methods
     from cpast_studio.scripts.train import train
@@ -83,34 +112,54 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
         config.pipeline.model.free_space_loss_mult = cpast_fast_model.free_space_loss_mult
     if color_loss == "luminance":  # the color appearance embedding loss, as cpast-fast has it
         with_color_appearance_loss(config)
-    config.pipeline.datamanager.dataparser.train_image_names = train_names
+    for option, value in dataparser_options.items():
+        setattr(config.pipeline.datamanager.dataparser, option, value)
     train(config)
     return config.get_base_dir()
 
 
-def evaluate(run_dir: Path, gt: trimesh.Trimesh, scene: dict) -> dict:
+def evaluate(run_dir: Path, gt: trimesh.Trimesh, scene: dict, lidar=None) -> dict:
+    """The default protocol's scores, and NeuralRecon-W's under "neuralrecon_w" given (config, LiDAR points)."""
     from cpast_studio.evaluation.mesh_metrics import evaluate_meshes
+    from cpast_studio.evaluation.neuralrecon_w import evaluate_neuralrecon_w
+    from cpast_studio.scripts.eval_mesh import AUC_THRESHOLDS
 
     pred = trimesh.load(run_dir / "mesh.ply", process=False)
-    return evaluate_meshes(pred, gt, relative_thresholds=RELATIVE_THRESHOLDS, width=scene["building_width"],
-                           width_source="scene.json", eval_box=scene["eval_box"], eval_box_source="scene.json's eval_box")
+    metrics = evaluate_meshes(pred, gt, relative_thresholds=RELATIVE_THRESHOLDS, width=scene["building_width"],
+                              width_source="scene.json", eval_box=scene["eval_box"], eval_box_source="scene.json's eval_box")
+    if lidar is not None:
+        metrics["neuralrecon_w"] = evaluate_neuralrecon_w(pred, lidar[1], lidar[0], METRE_THRESHOLDS, AUC_THRESHOLDS)
+    return metrics
 
 
 def _number(value, digits: int) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def _scores(m: dict) -> str:
+    """P | R | F1 at each threshold, then the AUC's."""
+    auc = m["auc"]
+    scores = " | ".join(f"{p:.1f} | {r:.1f} | {f:.1f}" for p, r, f in zip(m["precision"], m["recall"], m["f1"]))
+    return f"{scores} | {auc['precision']:.1f} | {auc['recall']:.1f} | {auc['f1']:.1f}"
+
+
+def _columns(prefix: str = "") -> str:
+    scores = " | ".join(f"{prefix}{name} {t}" for t in ("low", "med", "high") for name in ("P", "R", "F1"))
+    return scores + "".join(f" | {prefix}AUC {name}" for name in ("P", "R", "F1"))
+
+
 def table(rows: list) -> str:
-    header = "| Scene | Views | Setting | " + " | ".join(f"P {t} | R {t} | F1 {t}" for t in ("low", "med", "high"))
-    header += " | AUC P | AUC R | AUC F1 | color err (colored gt) | gray ref | ratio | minutes |"
+    """The results table; rows scored with NeuralRecon-W's protocol too get its columns (NRW) first."""
+    heritage = any("neuralrecon_w" in row["metrics"] for row in rows)
+    header = "| Scene | Views | Setting | " + (f"{_columns('NRW ')} | " if heritage else "")
+    header += _columns() + " | color err (colored gt) | gray ref | ratio | minutes |"
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for row in rows:
         m = row["metrics"]
-        scores = " | ".join(f"{p:.1f} | {r:.1f} | {f:.1f}" for p, r, f in zip(m["precision"], m["recall"], m["f1"]))
-        auc = m["auc"]
         colored = (m.get("color") or {}).get("colored") or {}
         color = " | ".join(_number(colored.get(key), digits) for key, digits in (("error", 3), ("gray_reference", 3), ("ratio", 2)))
-        lines.append(f"| {row['scene']} | {row['views']} | {row['setting']} | {scores} | {auc['precision']:.1f} | {auc['recall']:.1f} | {auc['f1']:.1f} | {color} | {row['minutes']:.1f} |")
+        theirs = f"{_scores(m['neuralrecon_w'])} | " if heritage else ""
+        lines.append(f"| {row['scene']} | {row['views']} | {row['setting']} | {theirs}{_scores(m)} | {color} | {row['minutes']:.1f} |")
     return "\n".join(lines)
 
 
@@ -138,51 +187,56 @@ def main() -> None:
                         help="rerun only --settings and keep the other rows of results/ablation.json (same --steps and --work-dir)")
     parser.add_argument("--rescore", action="store_true",
                         help="train nothing: score every row of results/ablation.json again from its mesh under --work-dir")
+    parser.add_argument("--layout", choices=["colmap", "heritage-recon"], default="colmap",
+                        help="heritage-recon: the scenes as Heritage-Recon ships them, the paper's regimes, both protocols")
     args = parser.parse_args()
+    base = RESULTS / ("ablation" if args.layout == "colmap" else "ablation_heritage_recon")
     if args.rescore:
-        return rescore(args.work_dir)
+        return rescore(args.work_dir, args.layout, base)
 
-    kept = earlier_rows(args.steps, args.settings) if args.keep_other_rows else []
+    kept = earlier_rows(args.steps, args.settings, base) if args.keep_other_rows else []
     rows = []
     for scene_name in args.scenes:
-        scene_dir, scene, gt = load_scene(scene_name, args.work_dir)
+        scene_dir, scene, gt, lidar = load_scene(scene_name, args.work_dir, args.layout)
         for regime in args.regimes:
-            names = ten_view_subset(scene) if regime == "10" else []
+            options = regime_options(args.layout, regime, scene)
             runs = {}
             for setting in SETTINGS:
+                folder = run_folder(args.work_dir, args.layout, scene_name, regime, setting)
                 if setting not in args.settings:
                     if any(row["scene"] == scene_name and row["views"] == regime and row["setting"] == setting for row in kept):
-                        runs[setting] = kept_run_dir(run_folder(args.work_dir, scene_name, regime, setting), scene_dir)
+                        runs[setting] = kept_run_dir(folder, scene_dir)
                     continue
                 started = time.perf_counter()
-                runs[setting] = train_setting(scene_dir, run_folder(args.work_dir, scene_name, regime, setting), *SETTINGS[setting], args.steps, names)
-                metrics = evaluate(runs[setting], gt, scene)
+                runs[setting] = train_setting(scene_dir, folder, *SETTINGS[setting], args.steps, options)
+                metrics = evaluate(runs[setting], gt, scene, lidar)
                 rows.append({"scene": scene_name, "views": regime, "setting": setting, "metrics": metrics, "minutes": (time.perf_counter() - started) / 60})
-                write_results(in_table_order(kept + rows), args.steps)  # after every run: a long benchmark keeps what it has
-            mesh_picture(scene_dir, scene, runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
+                write_results(in_table_order(kept + rows), args.steps, base)  # after every run: a long benchmark keeps what it has
+            mesh_picture(scene_dir, scene, runs, gt, base.with_name(f"{base.name}_{scene_name}_{regime}.png"))
     print(table(in_table_order(kept + rows)))
 
 
-def rescore(work_dir: Path) -> None:
+def rescore(work_dir: Path, layout: str, base: Path) -> None:
     """The last results' rows scored again against the scenes' current ground truth (their
     training minutes kept), and their pictures drawn again."""
-    earlier = json.loads((RESULTS / "ablation.json").read_text())
+    earlier = json.loads(base.with_suffix(".json").read_text())
     rows, runs, scenes = [], {}, {}
     for row in earlier["rows"]:
         if row["scene"] not in scenes:
-            scenes[row["scene"]] = load_scene(row["scene"], work_dir)
-        scene_dir, scene, gt = scenes[row["scene"]]
-        run_dir = kept_run_dir(run_folder(work_dir, row["scene"], row["views"], row["setting"]), scene_dir)
-        rows.append({**row, "metrics": evaluate(run_dir, gt, scene)})
+            scenes[row["scene"]] = load_scene(row["scene"], work_dir, layout)
+        scene_dir, scene, gt, lidar = scenes[row["scene"]]
+        run_dir = kept_run_dir(run_folder(work_dir, layout, row["scene"], row["views"], row["setting"]), scene_dir)
+        rows.append({**row, "metrics": evaluate(run_dir, gt, scene, lidar)})
         runs.setdefault((row["scene"], row["views"]), (scene_dir, scene, gt, {}))[3][row["setting"]] = run_dir
-    write_results(rows, earlier["steps"])
+    write_results(rows, earlier["steps"], base)
     for (scene_name, regime), (scene_dir, scene, gt, scene_runs) in runs.items():
-        mesh_picture(scene_dir, scene, scene_runs, gt, RESULTS / f"ablation_{scene_name}_{regime}.png")
+        mesh_picture(scene_dir, scene, scene_runs, gt, base.with_name(f"{base.name}_{scene_name}_{regime}.png"))
     print(table(rows))
 
 
-def run_folder(work_dir: Path, scene_name: str, regime: str, setting: str) -> Path:
-    return work_dir / "runs" / scene_name / regime / setting.replace(" ", "_").replace("+", "plus")
+def run_folder(work_dir: Path, layout: str, scene_name: str, regime: str, setting: str) -> Path:
+    scene_runs = work_dir / "runs" / (scene_name if layout == "colmap" else f"{scene_name}_heritage_recon")
+    return scene_runs / regime / setting.replace(" ", "_").replace("+", "plus")
 
 
 def kept_run_dir(output: Path, data: Path) -> Path:
@@ -192,11 +246,11 @@ def kept_run_dir(output: Path, data: Path) -> Path:
     return TrainerConfig(method_name="neus-w-fast", data=data, output_dir=output, timestamp="run").get_base_dir()
 
 
-def earlier_rows(steps: int, rerun: list) -> list:
+def earlier_rows(steps: int, rerun: list, base: Path) -> list:
     """The rows of the last results that this run does not redo (they must have the same budget)."""
-    earlier = json.loads((RESULTS / "ablation.json").read_text())
+    earlier = json.loads(base.with_suffix(".json").read_text())
     if earlier["steps"] != steps:
-        raise SystemExit(f"{RESULTS / 'ablation.json'}: its rows trained {earlier['steps']} steps, not --steps {steps}")
+        raise SystemExit(f"{base.with_suffix('.json')}: its rows trained {earlier['steps']} steps, not --steps {steps}")
     return [row for row in earlier["rows"] if row["setting"] not in rerun]
 
 
@@ -206,14 +260,18 @@ def in_table_order(rows: list) -> list:
     return sorted(rows, key=lambda row: (scenes.index(row["scene"]), ["10", "all"].index(row["views"]), order[row["setting"]]))
 
 
-def write_results(rows: list, steps: int) -> None:
+def write_results(rows: list, steps: int, base: Path) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "ablation.json").write_text(json.dumps({"steps": steps, "rows": rows}, indent=1))
+    base.with_suffix(".json").write_text(json.dumps({"steps": steps, "rows": rows}, indent=1))
     command = shlex.join(["python", "benchmarks/ablation.py", *sys.argv[1:]])
     note = (f"Run: `{command}`, load average {os.getloadavg()[0]:.1f} at the end. Color columns: mean L1 chromaticity error on "
             "the colored part of the ground truth, the same for a gray copy of the prediction, and their ratio.\n\n"
             f"neus-w-fast, {steps} steps per setting, thresholds {RELATIVE_THRESHOLDS} of the building width.\n\n")
-    (RESULTS / "ablation.md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
+    if any("neuralrecon_w" in row["metrics"] for row in rows):
+        note += (f"NRW columns: NeuralRecon-W's protocol against the LiDAR-like points, at {METRE_THRESHOLDS} m, AUC over "
+                 "0.01..0.99 m; the regimes: train_subset 10 or all, gray_fraction "
+                 f"{HERITAGE_GRAY_FRACTION} (selection_seed 0). The other columns: the default protocol against gt_mesh.ply.\n\n")
+    base.with_suffix(".md").write_text("# Ablation\n\n" + note + table(rows) + "\n")
 
 
 if __name__ == "__main__":
