@@ -126,9 +126,8 @@ class ColmapDataParser(DataParser):
         train_positions, turned = self._training_positions(names, eval_positions, is_gray)
         is_gray[turned] = True
         selection = {
-            "layout": "heritage-recon" if heritage else "colmap",
-            "train": [names[i] for i in train_positions], "eval": [names[i] for i in eval_positions],
-            "gray": [names[i] for i in train_positions if is_gray[i]], "turned_gray": [names[i] for i in turned],
+            "layout": "heritage-recon" if heritage else "colmap", **_names(names, train=train_positions, eval=eval_positions,
+                                                                           gray=train_positions[is_gray[train_positions]], turned_gray=turned),
             "left_out": left_out, "train_subset": config.train_subset, "gray_fraction": config.gray_fraction,
             "selection_seed": config.selection_seed,
         }
@@ -235,6 +234,11 @@ def _check_config(config: ColmapDataParserConfig) -> None:
         raise CpastUserError(f"{config.data}: train_subset must be >= 0 (0: every training image), got {config.train_subset}.")
     if not 0.0 <= config.gray_fraction <= 1.0:
         raise CpastUserError(f"{config.data}: gray_fraction must be in [0, 1], got {config.gray_fraction}.")
+
+
+def _names(names: List[str], **positions: np.ndarray) -> dict:
+    """{key: the names at those positions} for the selection record."""
+    return {key: [names[i] for i in value] for key, value in positions.items()}
 
 
 def _describe(data: Path, selection: dict) -> str:

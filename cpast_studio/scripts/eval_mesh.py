@@ -4,6 +4,7 @@ ns-eval-mesh --protocol neuralrecon-w --pred mesh.ply --gt lidar.ply --scene-con
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional, Tuple
@@ -117,7 +118,7 @@ class EvalMesh:
                                          self.auc_thresholds, crop, self.seed)
         if metrics["points"]["pred_samples"] == 0:
             print(f"warning: no face of {self.pred} lies inside eval_bbx once mapped by sfm2gt "
-                  "(is it in the SfM frame, as ns-train writes it?): every score is 0")
+                  "(is it in the SfM frame, as ns-train writes it?): every score is 0", file=sys.stderr)
         return {**metrics, "scene_config": str(self.scene_config), "gt_points": gt_description}
 
     def cpast_metrics(self) -> dict:
