@@ -131,3 +131,23 @@ def test_pil_probe_does_not_need_a_real_path(tmp_path):
     path = tmp_path / "ü.png"
     path.write_bytes(buffer.getvalue())
     assert read_image_size(path) == (48, 32)
+
+
+def test_a_label_map_masks_its_ignored_labels_and_has_a_size(tmp_path):
+    """A semantic map as NeuralRecon-W's prepare_semantic_maps.py writes it (np.savez_compressed of
+    int64 ADE20K labels): the ignored labels are masked, others kept; its size comes from the
+    .npy header; a damaged file names itself."""
+    labels = np.full((30, 40), 2, dtype=np.int64)  # sky
+    labels[10:20, 5:15] = 12  # a person
+    labels[0, :] = 20  # a car
+    np.savez_compressed(tmp_path / "Théâtre 1908.npz", labels)
+    mask = read_mask(tmp_path / "Théâtre 1908.npz", ignored_labels=(12, 20, 127, 116))
+    assert mask.shape == (30, 40) and (~mask).sum() == 100 + 40 and mask[25, 30]
+    assert read_mask(tmp_path / "Théâtre 1908.npz").all()  # nothing ignored: all kept
+    assert read_image_size(tmp_path / "Théâtre 1908.npz") == (40, 30)
+    np.savez_compressed(tmp_path / "floats.npz", labels.astype(np.float32))
+    with pytest.raises(CpastUserError, match="floats.npz: arr_0 must be a 2-D array of integer labels"):
+        read_mask(tmp_path / "floats.npz", ignored_labels=(12,))
+    (tmp_path / "broken.npz").write_bytes(b"PK\x03\x04 not really")
+    with pytest.raises(CpastUserError, match="broken.npz: not a label map"):
+        read_image_size(tmp_path / "broken.npz")
