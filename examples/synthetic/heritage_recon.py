@@ -32,7 +32,9 @@ LIDAR_MARGIN = 5.0
 GEOREFERENCE = np.array([389_000.0, 5_819_000.0, 34.0])
 """About where UTM zone 33N puts Berlin: easting, northing and height in metres."""
 MIN_TRACK_LENGTH = 3
+"""config.yaml's min_track_length: the generated SfM points are seen by 2 to 21 of the 40 photos (median 9)."""
 VOXEL_SIZE_M = 1.0
+"""config.yaml's voxel_size in metres (written in SfM units); NeuralRecon-W's Brandenburg Gate: 0.25 SfM units."""
 
 
 def write_heritage_recon(output, scene, seed, building, world, views, names, occluders, masks, gt_mesh):
