@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 SPARSE_GEOMETRY_FLAG = "--pipeline.model.geometry-loss sparse"
 

@@ -11,7 +11,7 @@ from typing import Dict, List
 import numpy as np
 
 from cpast_dataparser.process_data.photos import Photo
-from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 from cpast_studio.data.image_io import read_mask, write_image
 from cpast_studio.utils.errors import CpastUserError
 
