@@ -32,7 +32,7 @@ import sys
 import time
 from pathlib import Path
 
-import cv2  # noqa: F401  (before pycolmap: see README, PNG writes hang otherwise)
+import cv2
 import numpy as np
 import trimesh
 
@@ -103,7 +103,7 @@ def evaluate_scene(name: str, scene_dir: Path, work_dir: Path, args) -> dict:
 
 def picture(clouds: dict, scene: dict, gt: trimesh.Trimesh, region: CropBox, width: float, path: Path) -> None:
     """Rows: our points, the shipped points, the gt surface; three views each, the scored region."""
-    from cpast_studio.exporter.mesh_preview import render_points, view_directions
+    from mesh_pictures import render_points, view_directions
 
     up = np.asarray(scene["world_transform"]["rotation"]) @ np.array([0.0, 0.0, 1.0])
     scored = crop_mesh(gt, region, CROP_EDGE * width, "ground-truth")

@@ -11,9 +11,7 @@ at least MIN_COSINE), and is no farther than the photo's gt depth there plus a t
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List
 
-import cv2  # noqa: F401  (before pycolmap: see README, PNG writes hang otherwise)
 import numpy as np
 import torch
 import trimesh
@@ -21,6 +19,7 @@ from scipy.spatial import cKDTree
 
 from cpast_studio.data.image_io import read_mask
 from cpast_studio.evaluation.mesh_metrics import SurfaceIndex
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 MIN_COSINE = 0.1
 """A surface seen more edge-on than this (cosine of the angle to the ray) counts as unseen, as the generator's visibility has it."""
@@ -74,7 +73,6 @@ def _rasterize(corners: torch.Tensor, inverse_depth: torch.Tensor, width: int, h
 def seen_by_two(samples: np.ndarray, normals: np.ndarray, dense: Path, mesh: trimesh.Trimesh, width: float) -> np.ndarray:
     """bool [n]: gt surface samples [n, 3] (face normals [n, 3]) seen by at least two photos of
     the undistorted workspace `dense`."""
-    import pycolmap
 
     reconstruction = pycolmap.Reconstruction(str(dense / "sparse"))
     seen = np.zeros(len(samples), dtype=np.int64)
@@ -117,15 +115,3 @@ def coverage(points: np.ndarray, samples: np.ndarray, thresholds: np.ndarray) ->
     distances, _ = cKDTree(points).query(samples, distance_upper_bound=float(thresholds.max()), workers=-1)
     return np.array([100.0 * np.mean(distances <= t) for t in thresholds])
 
-
-def depth_map_errors(depth: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """|depth - truth| / truth [k] at the pixels that have both."""
-    both = (depth > 0) & np.isfinite(truth)
-    return np.abs(depth[both] - truth[both]) / truth[both]
-
-
-def views_list(dense: Path) -> List[str]:
-    import pycolmap
-
-    reconstruction = pycolmap.Reconstruction(str(dense / "sparse"))
-    return [reconstruction.images[i].name for i in sorted(reconstruction.reg_image_ids())]

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, List, Literal, Optional
 import tyro
 
 from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
-from cpast_studio.scripts.cli import run_cli
+from cpast_studio.utils.cli import run_cli
 from cpast_studio.utils.errors import CpastUserError
 
 if TYPE_CHECKING:  # the modules themselves are imported on main(), so that --help stays fast

@@ -8,10 +8,8 @@ import tempfile
 from pathlib import Path
 from typing import Optional
 
-import cv2  # noqa: F401 - must be imported before pycolmap, or later PNG writes break
-import pycolmap
-
 from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 SPARSE_GEOMETRY_FLAG = "--pipeline.model.geometry-loss sparse"
 

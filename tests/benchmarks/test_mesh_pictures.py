@@ -1,9 +1,13 @@
 """Pictures of points (render_points, which the dense benchmark draws its fused points with):
 the nearest point wins a pixel, a splat covers its square, points behind the eye are not drawn."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 
-from cpast_studio.exporter.mesh_preview import render_points
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from mesh_pictures import render_points  # noqa: E402
 
 UP = np.array([0.0, 0.0, 1.0])
 DIRECTION = np.array([1.0, 0.0, 0.0])  # the eye on +x, looking at the origin

@@ -111,14 +111,13 @@ class DenseStereo:
 
     def run(self, model_folder: Path, images_folder: Path, masks_folder: Optional[Path], dense: Path) -> int:
         """Write `dense` (see the module docstring) from a sparse model; the number of fused points."""
-        import torch
-
         from cpast_dataparser.process_data.mvs import fusion, undistortion
         from cpast_dataparser.process_data.mvs.stereo_passes import StereoPasses
+        from cpast_studio.engine.distributed import select_device
         from cpast_studio.utils.progress import progress_bar
 
         config = self.config
-        device = torch.device("cuda" if config.device == "cuda" or (config.device == "auto" and torch.cuda.is_available()) else "cpu")
+        device = select_device(config.device)
         print(f"[dense 1/4] undistorting the photos into {dense} (at most {config.max_image_size} px)")
         undistortion.undistort_workspace(model_folder, images_folder, masks_folder, dense, config.max_image_size)
         passes = StereoPasses(dense, config, device)

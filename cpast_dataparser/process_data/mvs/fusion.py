@@ -12,8 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2  # noqa: F401 - must be imported before pycolmap, or later PNG writes break
-import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 
 @dataclass

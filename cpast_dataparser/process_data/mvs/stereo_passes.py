@@ -8,9 +8,7 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import List, Tuple
 
-import cv2  # noqa: F401 - must be imported before pycolmap, or later PNG writes break
 import numpy as np
-import pycolmap
 import torch
 
 from cpast_dataparser.process_data.mvs import colmap_arrays, neighbours, previews
@@ -19,6 +17,7 @@ from cpast_dataparser.process_data.mvs.patch_match import DepthNormalMap, PatchM
 from cpast_dataparser.process_data.mvs.photo_consistency import CostOptions, PhotoConsistency
 from cpast_dataparser.process_data.mvs.sparse_prior import planes_from_points
 from cpast_dataparser.process_data.mvs.views import StereoView, ViewImage, half_size, load_view_image, read_views
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 
 class StereoPasses:

@@ -9,10 +9,10 @@ from typing import Optional
 
 import cv2
 import numpy as np
-import pycolmap
 
 from cpast_dataparser.dataset_files import mask_file
 from cpast_studio.data.image_io import read_mask, write_image
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 
 def undistort_workspace(model_folder: Path, images_folder: Path, masks_folder: Optional[Path], dense: Path,
