@@ -15,6 +15,8 @@ import pytest
 from cpast_studio.scripts import extract_mesh as extract_mesh_script
 from cpast_studio.scripts import train as train_script
 
+pytestmark = pytest.mark.slow  # runs the ns-* commands: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 FAST_FLAGS = ("--vis", "none", "--max-num-iterations", "1", "--mesh-resolution", "0", "--machine.device-type", "cpu")

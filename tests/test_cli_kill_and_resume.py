@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
+pytestmark = pytest.mark.slow  # kills and resumes ns-train: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 STEPS = 8

@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 import torch
 
+pytestmark = pytest.mark.slow  # runs ns-train on two processes: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 BIN = Path(sys.executable).parent

@@ -11,6 +11,8 @@ import pytest
 import torch
 import trimesh
 
+pytestmark = pytest.mark.slow  # runs ns-train and ns-extract-mesh: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 SCRIPTS = Path(sys.executable).parent

@@ -22,6 +22,8 @@ from cpast_dataparser.process_data import command, dense
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.image_io import read_mask, write_image
 
+pytestmark = pytest.mark.slow  # runs COLMAP's SfM on a scene: not in the fast subset (docs/dependencies.md)
+
 SIDE = 10.0  # the floor z=0 and the walls x=0 and y=0 span [0, SIDE] in world units
 TEXELS = 1024  # texture pixels along SIDE
 NUM_VIEWS = 10

@@ -136,6 +136,7 @@ def test_the_grid_is_on_for_the_paper_sized_methods_and_a_flag_for_the_fast_ones
         assert not methods[name].config.pipeline.model.occupancy_grid, name
 
 
+@pytest.mark.slow  # a training run: not in the fast subset
 def test_a_short_cpast_fast_training_with_the_grid_runs_and_saves_it(tmp_path):
     from cpast_studio.engine.checkpoints import find_checkpoint, load_checkpoint
     from cpast_studio.scripts.train import train

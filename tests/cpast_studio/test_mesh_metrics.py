@@ -196,6 +196,7 @@ def run_cli(*args):
     return subprocess.run(command, capture_output=True, text=True, cwd=REPO, timeout=120)
 
 
+@pytest.mark.slow  # runs ns-eval-mesh: not in the fast subset
 def test_cli_writes_parsable_json_and_reports_missing_files(tmp_path):
     gt_path, pred_path, output = tmp_path / "gt.ply", tmp_path / "pred.ply", tmp_path / "metrics.json"
     red_capped_sphere().export(gt_path)

@@ -15,6 +15,8 @@ import torch
 from cpast_studio.utils.camera_paths import look_at, orbit_cameras, pinhole_cameras, read_camera_path, scene_up_axis
 from cpast_studio.utils.errors import CpastUserError
 
+pytestmark = pytest.mark.slow  # trains a model, then runs ns-render and ns-eval: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "examples" / "theater"
 EVAL_PHOTOS = ("img_000.png", "img_004.jpg")  # a gray and a color photo held out

@@ -12,6 +12,8 @@ from cpast_studio.scripts.train import prepare_config
 from cpast_studio.utils.errors import CpastUserError
 from method_configs import neus_w_fast
 
+pytestmark = pytest.mark.slow  # trains through runs of NaN losses: not in the fast subset (docs/dependencies.md)
+
 DEMO = Path(__file__).resolve().parents[2] / "examples" / "theater"
 
 

@@ -25,7 +25,10 @@ FAST_RUN_FLAGS = (
     "--viewer.moving-resolution", 32, "--viewer.still-resolution", 64,
 )
 
-pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"needs Debian's chromium at {CHROMIUM} (.ci/run installs it)")
+pytestmark = [
+    pytest.mark.slow,  # trains beside a browser: not in the fast subset (docs/dependencies.md)
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"needs Debian's chromium at {CHROMIUM} (.ci/run installs it)"),
+]
 
 
 def logged_steps(run_dir):
