@@ -115,6 +115,16 @@ def test_resizing_scales_intrinsics_and_never_upscales(tmp_path, max_image_size,
     torch.testing.assert_close(cameras.distortion_params, full.distortion_params)
 
 
+def opencv_undistort(pixels: np.ndarray, matrix: np.ndarray, distortion: np.ndarray) -> np.ndarray:
+    """[n, 2] pixels undistorted by OpenCV to 1e-12 (undistortPointsIter in OpenCV 4, whose
+    undistortPoints takes no criteria; OpenCV 5 has only undistortPoints, with criteria)."""
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    points = pixels.reshape(-1, 1, 2)
+    if hasattr(cv2, "undistortPointsIter"):
+        return cv2.undistortPointsIter(points, matrix, distortion, None, matrix, criteria).reshape(-1, 2)
+    return cv2.undistortPoints(points, matrix, distortion, R=None, P=matrix, criteria=criteria).reshape(-1, 2)
+
+
 @pytest.mark.parametrize("max_image_size", [0, 40])
 def test_rays_match_colmap_projection_of_a_distorted_camera(tmp_path, max_image_size):
     """Project points with pycolmap (OPENCV distortion), undistort the pixels with OpenCV, and
@@ -131,10 +141,7 @@ def test_rays_match_colmap_projection_of_a_distorted_camera(tmp_path, max_image_
         assert inside.sum() > 50
         fx, fy, cx, cy, *distortion = camera.params
         opencv_matrix = np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1]])  # OpenCV: centers at 0
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-        undistorted = cv2.undistortPoints(
-            (distorted[inside] - 0.5).reshape(-1, 1, 2), opencv_matrix, np.array(distortion), R=None, P=opencv_matrix, criteria=criteria
-        ).reshape(-1, 2) + 0.5
+        undistorted = opencv_undistort(distorted[inside] - 0.5, opencv_matrix, np.array(distortion)) + 0.5
         scale = float(outputs.cameras.width[k]) / camera.width
         pixels = torch.as_tensor(undistorted * scale, dtype=torch.float32)
         rays = outputs.cameras.rays_for_pixels(torch.full((len(pixels),), k), pixels)
