@@ -42,6 +42,9 @@ The procedure follows NeuralRecon-W's evaluation (Sun et al. 2022, utils/eval_me
    than `colored_threshold`, L1, from gray: a red dome, not beige stone), each next to the gray
    reference (the prediction with every color replaced by its luminance, so chromaticity 1/3) and
    ratio = error / gray reference: 0 perfect, about 1 no better than a gray mesh, > 1 worse.
+   Given the workspace the mesh was trained on, also over the gt samples a color photo sees
+   ("seen_by_color": inside it, not hidden by the gt surface; photo_visibility.py) and the rest
+   ("gray_only"): measured color against the field's extrapolation.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 import trimesh
@@ -266,21 +269,24 @@ def _error_summary(gt_chroma: np.ndarray, pred_chroma: np.ndarray, gray_chroma: 
 
 def color_scores(
     gt_colors: Optional[np.ndarray], pred_colors: Optional[np.ndarray], matched: np.ndarray,
-    max_distance: float, colored_threshold: float = COLORED_THRESHOLD,
+    max_distance: float, colored_threshold: float = COLORED_THRESHOLD, seen_by_color: Optional[np.ndarray] = None,
 ) -> dict:
     """Chromaticity errors (step 7): gt sample colors [m, 3], predicted colors at their closest
-    points [k, 3] for the `matched` gt samples [m] bool (within max_distance)."""
+    points [k, 3] for the `matched` gt samples [m] bool (within max_distance); with
+    `seen_by_color` [k] bool (a color photo sees the matched sample), also split by it."""
     if gt_colors is None or pred_colors is None:
         missing = "ground truth" if gt_colors is None else "prediction"
         return {"available": False, "reason": f"the {missing} has no vertex or face colors"}
     gt_chroma = chromaticity(gt_colors[matched])  # [k, 3]
     pred_chroma, gray_chroma = chromaticity(pred_colors), chromaticity(as_gray(pred_colors))
     colored = np.abs(gt_chroma - GRAY_CHROMATICITY).sum(axis=1) > colored_threshold  # [k]
+    rows = {"all": np.ones(len(gt_chroma), dtype=bool), "colored": colored}
+    if seen_by_color is not None:
+        rows.update(seen_by_color=seen_by_color, gray_only=~seen_by_color)
     return {
         "available": True, "metric": "mean L1 chromaticity distance", "max_match_distance": max_distance,
         "matched_fraction": float(matched.mean()), "colored_threshold": colored_threshold,
-        "all": _error_summary(gt_chroma, pred_chroma, gray_chroma),
-        "colored": _error_summary(gt_chroma[colored], pred_chroma[colored], gray_chroma[colored]),
+        **{name: _error_summary(gt_chroma[keep], pred_chroma[keep], gray_chroma[keep]) for name, keep in rows.items()},
     }
 
 
@@ -298,11 +304,13 @@ def evaluate_meshes(
     width_source: str = "--width", num_samples: int = 100_000, crop_margin: Optional[float] = 0.05,
     eval_box: Optional[dict] = None, eval_box_source: str = "evaluation box",
     auc_max: Optional[float] = None, auc_steps: int = 100, colored_threshold: float = COLORED_THRESHOLD, seed: int = 0,
+    seen_by_color: Optional[Callable[[np.ndarray, float], np.ndarray]] = None,
 ) -> dict:
     """All scores as a JSON-ready dict. `thresholds` in world units override `relative_thresholds`
     (fractions of the width); `crop_margin` is a fraction of the width, None to not crop;
     `eval_box` (crop_region's JSON form) replaces the gt's oriented bounding box as the region;
-    `width_source` and `eval_box_source` say where they came from."""
+    `width_source` and `eval_box_source` say where they came from. `seen_by_color(points [k, 3],
+    tolerance)` -> [k] bool, whether a color photo sees each gt sample, splits the color scores."""
     oriented = trimesh.bounds.oriented_bounds(gt) if width is None or eval_box is None else None  # ([4, 4], [3])
     if width is None:
         width, width_source = float(oriented[1].max()), "largest extent of the gt oriented bounding box"
@@ -327,6 +335,7 @@ def evaluate_meshes(
     matched_faces = pred_faces[matched]
     weights = barycentric(pred.triangles[matched_faces], pred_points[matched])  # [k, 3]
     pred_colors = colors_at(pred, matched_faces, weights)
+    seen = None if seen_by_color is None else seen_by_color(gt_samples.points[matched], largest)  # [k]
     auc = threshold_auc(pred_distances, gt_distances, auc_max, auc_steps)
     kept = {"pred_area_kept": float(pred_kept.area / pred.area), "gt_area_kept": float(gt_kept.area / gt.area)}
     return {
@@ -337,5 +346,5 @@ def evaluate_meshes(
         "auc": {**auc, "t_max": auc_max, "steps": auc_steps},
         "num_samples": num_samples,
         "crop": None if crop is None else {**crop.to_json(), **kept},
-        "color": color_scores(gt_samples.colors, pred_colors, matched, largest, colored_threshold),
+        "color": color_scores(gt_samples.colors, pred_colors, matched, largest, colored_threshold, seen),
     }

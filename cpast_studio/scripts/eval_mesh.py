@@ -1,4 +1,4 @@
-"""ns-eval-mesh --pred mesh.ply --gt gt.ply [--scene-json scene.json] [--eval-box box.json] [--output-path metrics.json]
+"""ns-eval-mesh --pred mesh.ply --gt gt.ply [--scene-json scene.json] [--eval-box box.json] [--data WORKSPACE] [--output-path metrics.json]
 ns-eval-mesh --protocol neuralrecon-w --pred mesh.ply --gt lidar.ply --scene-config config.yaml --thresholds 0.1 0.2 0.3"""
 
 from __future__ import annotations
@@ -73,6 +73,10 @@ class EvalMesh:
     """L1 chromaticity distance from gray above which a gt sample counts as colored (a red dome or a green copper spire, not stone)."""
     seed: int = 0
     """Seed of the surface sampling (the same for both meshes)."""
+    data: Optional[Path] = None
+    """The workspace the mesh was trained on: color scores also split by whether a color photo sees the gt sample (seen_by_color, gray_only)."""
+    dataparser: str = "cpast-colmap"
+    """The registered dataparser that reads --data (the one training used)."""
     scene_config: Optional[Path] = None
     """neuralrecon-w: the scene's config.yaml (eval_bbx, sfm2gt; min_track_length and voxel_size for --sfm-crop)."""
     auc_thresholds: Tuple[float, float, float] = AUC_THRESHOLDS
@@ -133,12 +137,21 @@ class EvalMesh:
         eval_box = None if box_file is None else read_eval_box(box_file)
         if self.eval_box is not None and eval_box is None:
             raise CpastUserError(f"{self.eval_box}: no evaluation box (center, axes, half_extents) in it")
+        seen_by_color = None
+        if self.data is not None:
+            from cpast_studio.evaluation.color_photos import read_color_photos
+
+            photos = read_color_photos(self.data, self.dataparser)
+            print(f"{len(photos.color_indices)} of {len(photos.cameras)} training photos of {self.data} are in color")
+
+            def seen_by_color(points, tolerance):  # the gt surface hides what lies behind it
+                return photos.seen_by(points, gt, tolerance) > 0
         metrics = evaluate_meshes(
             pred, gt, thresholds=self.thresholds, relative_thresholds=self.relative_thresholds, width=width,
             width_source=width_source, num_samples=self.num_samples,
             crop_margin=self.crop_margin if self.crop else None, eval_box=eval_box,
             eval_box_source=f"evaluation box of {box_file}", auc_max=self.auc_max, auc_steps=self.auc_steps,
-            colored_threshold=self.colored_threshold, seed=self.seed,
+            colored_threshold=self.colored_threshold, seed=self.seed, seen_by_color=seen_by_color,
         )
         return {"protocol": "cpast", **metrics}
 
@@ -186,10 +199,12 @@ def _color_lines(color: dict) -> list:
         return [f"color: not scored ({color['reason']})"]
     lines = [f"color (mean L1 chromaticity error; {100 * color['matched_fraction']:.1f}% of gt samples "
              f"matched within {color['max_match_distance']:.4g}):",
-             f"{'':>12} {'prediction':>10} {'gray ref.':>10} {'ratio':>7} {'samples':>8}"]
-    for name in ("all", "colored"):
+             f"{'':>13} {'prediction':>10} {'gray ref.':>10} {'ratio':>7} {'samples':>8}"]
+    for name in ("all", "colored", "seen_by_color", "gray_only"):
+        if name not in color:
+            continue
         row = color[name]
-        lines.append(f"{name:>12} {_number(row['error']):>10} {_number(row['gray_reference']):>10} "
+        lines.append(f"{name:>13} {_number(row['error']):>10} {_number(row['gray_reference']):>10} "
                      f"{_number(row['ratio'], 2):>7} {row['num_points']:>8}")
     return lines
 
