@@ -7,17 +7,30 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+import trimesh
 
+from cpast_studio.evaluation.photo_visibility import seen_by_photos
 from cpast_studio.exporter.marching_cubes import extract_mesh
 from cpast_studio.exporter.mesh_io import save_mesh, transform_mesh, transform_mesh_to_world
 from cpast_studio.utils.errors import CpastUserError
 
 
+SEEN_COLOR = (230, 140, 40, 255)
+"""The color-confidence mesh: orange where a color photo sees the surface (the viewer's color photos)."""
+UNSEEN_COLOR = (90, 110, 140, 255)
+"""... and slate blue where only gray photos do or none: the color there is the field's extrapolation."""
+CONFIDENCE_TOLERANCE_CELLS = 2.0
+"""How far behind the mesh's own surface, in grid cells, a vertex still counts as on it (marching cubes' error)."""
+
+
 def export_surface_mesh(
-    pipeline, output_path: Path, resolution: int, block_size: int = 128, output_from_world: Optional[np.ndarray] = None
+    pipeline, output_path: Path, resolution: int, block_size: int = 128, output_from_world: Optional[np.ndarray] = None,
+    color_confidence: bool = False,
 ) -> Path:
     """Marching cubes over the scene sphere, vertex colors from the model, world frame (then
-    mapped by `output_from_world` [4, 4] if given)."""
+    mapped by `output_from_world` [4, 4] if given). With `color_confidence`, each vertex also
+    gets `seen_by_color` (1 where a training color photo sees it), and a second mesh
+    <name>_color_confidence.ply is colored by it."""
     model = pipeline.model
     functions = model.surface_functions()
     if functions is None:
@@ -34,10 +47,32 @@ def export_surface_mesh(
         device=model.device,
     )
     model.train(was_training)
+    seen = None
+    if color_confidence:
+        tolerance = CONFIDENCE_TOLERANCE_CELLS * 2 * model.scene_box.sphere_radius / resolution
+        seen = seen_by_color_photos(mesh, pipeline.datamanager, tolerance)
     outputs = pipeline.datamanager.train_dataparser_outputs
     transform = outputs.dataparser_transform.double().numpy()
     mesh = transform_mesh_to_world(mesh, transform, float(outputs.dataparser_scale))
     if output_from_world is not None:
         mesh = transform_mesh(mesh, output_from_world)
-    save_mesh(mesh, output_path)
+    if seen is None:
+        save_mesh(mesh, output_path)
+        return Path(output_path)
+    save_mesh(mesh, output_path, {"seen_by_color": seen})
+    confidence = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False,
+                                 vertex_colors=np.where(seen[:, None] == 1, SEEN_COLOR, UNSEEN_COLOR).astype(np.uint8))
+    save_mesh(confidence, confidence_mesh_path(output_path), {"seen_by_color": seen})
     return Path(output_path)
+
+
+def confidence_mesh_path(output_path: Path) -> Path:
+    output_path = Path(output_path)
+    return output_path.with_name(f"{output_path.stem}_color_confidence.ply")
+
+
+def seen_by_color_photos(mesh: trimesh.Trimesh, datamanager, tolerance: float) -> np.ndarray:
+    """[v] uint8: 1 where a training color photo sees the vertex (mesh and cameras in the normalized frame)."""
+    color = np.flatnonzero(~datamanager.train_is_gray.cpu().numpy())
+    counts = seen_by_photos(np.asarray(mesh.vertices), mesh, datamanager.train_cameras.to("cpu"), color, tolerance)
+    return (counts > 0).astype(np.uint8)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+from typing import Dict, Optional
 
 import numpy as np
 import trimesh
@@ -41,14 +42,19 @@ def transform_mesh_to_world(mesh: trimesh.Trimesh, transform_3x4: np.ndarray, sc
     return transform_mesh(mesh, world_from_normalized)
 
 
-def save_mesh(mesh: trimesh.Trimesh, path: str | Path) -> None:
+def save_mesh(mesh: trimesh.Trimesh, path: str | Path, vertex_properties: Optional[Dict[str, np.ndarray]] = None) -> None:
     """Write the mesh as binary PLY with its vertex colors, atomically: a temporary file in
     the same folder is renamed over path, so an existing file is never left half-written.
     Vertices are float32, or float64 where float32 would round them by more than
-    FLOAT32_RELATIVE_ERROR of the mesh's size."""
+    FLOAT32_RELATIVE_ERROR of the mesh's size. `vertex_properties`: more uchar per-vertex
+    properties ([v] arrays), by name."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = _double_ply(mesh) if needs_doubles(mesh.vertices) else mesh.export(file_type="ply", encoding="binary")
+    doubles = needs_doubles(mesh.vertices)
+    if doubles or vertex_properties:
+        payload = _ply(mesh, doubles, vertex_properties or {})
+    else:
+        payload = mesh.export(file_type="ply", encoding="binary")
     file_descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(file_descriptor, "wb") as file:
@@ -68,21 +74,27 @@ def needs_doubles(vertices: np.ndarray) -> bool:
     return rounding > FLOAT32_RELATIVE_ERROR * size
 
 
-def _double_ply(mesh: trimesh.Trimesh) -> bytes:
-    """binary_little_endian PLY: double x, y, z (+ uchar red, green, blue, alpha), int faces."""
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+def _ply(mesh: trimesh.Trimesh, doubles: bool, extra: Dict[str, np.ndarray]) -> bytes:
+    """binary_little_endian PLY: double (or float) x, y, z, uchar red, green, blue, alpha if
+    colored, the `extra` uchar properties, int faces."""
+    position = "<f8" if doubles else "<f4"
+    fields = [("x", position), ("y", position), ("z", position)]
     colored = mesh.visual.kind == "vertex"
     if colored:
         fields += [(name, "u1") for name in ("red", "green", "blue", "alpha")]
+    fields += [(name, "u1") for name in extra]
     vertex = np.zeros(len(mesh.vertices), dtype=fields)
     for axis, name in enumerate("xyz"):
         vertex[name] = mesh.vertices[:, axis]
     if colored:
         for channel, name in enumerate(("red", "green", "blue", "alpha")):
             vertex[name] = mesh.visual.vertex_colors[:, channel]
+    for name, values in extra.items():
+        vertex[name] = values
     face = np.zeros(len(mesh.faces), dtype=[("count", "u1"), ("indices", "<i4", (3,))])
     face["count"], face["indices"] = 3, mesh.faces
-    properties = "".join(f"property {'double' if kind == '<f8' else 'uchar'} {name}\n" for name, kind in fields)
+    type_names = {"<f8": "double", "<f4": "float", "u1": "uchar"}
+    properties = "".join(f"property {type_names[kind]} {name}\n" for name, kind in fields)
     header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertex)}\n{properties}"
               f"element face {len(face)}\nproperty list uchar int vertex_indices\nend_header\n")
     return header.encode("ascii") + vertex.tobytes() + face.tobytes()

@@ -1,4 +1,4 @@
-"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512 [--frame gt --scene-config config.yaml]"""
+"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512 [--frame gt --scene-config config.yaml] [--color-confidence]"""
 
 from __future__ import annotations
 
@@ -29,9 +29,11 @@ class ExtractMesh:
     """colmap: the SfM frame the photos are posed in; gt: mapped by --scene-config's sfm2gt (a LiDAR scan's metric frame)."""
     scene_config: Optional[Path] = None
     """The scene's config.yaml, for --frame gt."""
+    color_confidence: bool = False
+    """Also mark each vertex seen by a training color photo (PLY property seen_by_color) and write <name>_color_confidence.ply colored by it."""
 
     def main(self) -> None:
-        from cpast_studio.exporter.export_mesh import export_surface_mesh
+        from cpast_studio.exporter.export_mesh import confidence_mesh_path, export_surface_mesh
         from cpast_studio.utils.eval_utils import eval_setup
 
         output_from_world = None
@@ -42,8 +44,12 @@ class ExtractMesh:
                 raise CpastUserError("--frame gt needs --scene-config (the scene's config.yaml with sfm2gt)")
             output_from_world = read_scene_config(self.scene_config).require("sfm2gt", "by --frame gt")
         _, pipeline, step = eval_setup(self.load_config, device_type=self.device_type)
-        path = export_surface_mesh(pipeline, self.output_path, self.resolution, self.block_size, output_from_world)
+        path = export_surface_mesh(pipeline, self.output_path, self.resolution, self.block_size, output_from_world,
+                                   self.color_confidence)
         print(f"Mesh of step {step} written to {path} ({'gt' if output_from_world is not None else 'COLMAP world'} frame)")
+        if self.color_confidence:
+            confidence = confidence_mesh_path(path)
+            print(f"Which vertices a color photo sees (orange) and which only gray photos (blue): {confidence}")
 
 
 def entrypoint() -> None:

@@ -265,3 +265,17 @@ def test_save_mesh_keeps_centimetres_of_georeferenced_vertices(tmp_path):
     assert np.array_equal(loaded.faces, far.faces)
     assert np.array_equal(loaded.visual.vertex_colors, far.visual.vertex_colors)
     assert np.abs(far.vertices.astype(np.float32) - far.vertices).max() > 0.05  # what float32 would have lost
+
+
+def test_save_mesh_writes_more_vertex_properties_after_the_colors(tmp_path):
+    mesh = extract_mesh(sphere_sdf, position_color, resolution=16, block_size=8, progress=False)
+    flags = (mesh.vertices[:, 2] > 0).astype(np.uint8)  # [v]
+    far = trimesh.Trimesh(mesh.vertices + [0, 5_819_876.5, 0], mesh.faces, vertex_colors=mesh.visual.vertex_colors, process=False)
+    for name, written in (("near.ply", mesh), ("far.ply", far)):
+        save_mesh(written, tmp_path / name, {"seen_by_color": flags})
+        header = (tmp_path / name).read_bytes()[:500]
+        assert b"property uchar alpha\nproperty uchar seen_by_color\n" in header
+        loaded = trimesh.load(tmp_path / name, process=False)
+        assert np.array_equal(loaded.metadata["_ply_raw"]["vertex"]["data"]["seen_by_color"], flags)
+        assert np.abs(loaded.vertices - written.vertices).max() < 1e-6 * np.abs(written.vertices).max()
+        assert np.array_equal(loaded.visual.vertex_colors, written.visual.vertex_colors)
