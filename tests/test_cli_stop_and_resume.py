@@ -16,6 +16,8 @@ import torch
 
 from cpast_studio.engine.checkpoints import load_checkpoint
 
+pytestmark = pytest.mark.slow  # stops and resumes ns-train: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "examples" / "theater"
 STEPS = 8

@@ -24,7 +24,10 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.image_io import read_mask
 from textured_corner import MASKED, NAMES, SIDE, write_corner_photos
 
+pytestmark = pytest.mark.slow  # runs COLMAP's SfM on a scene: not in the fast subset (docs/dependencies.md)
+
 FLAGS = ("--max-image-size", "400", "--max-num-features", "2000", "--dense.max-image-size", "64")  # small and fast
+
 
 def process_data(*args) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cpast_dataparser.process_data.command", "images", *map(str, args), *FLAGS],

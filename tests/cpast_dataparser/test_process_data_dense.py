@@ -21,6 +21,8 @@ from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.image_io import read_mask
 from textured_corner import MASKED, SIDE, true_depth, write_corner_photos, write_true_model
 
+pytestmark = pytest.mark.slow  # runs ns-process-data dense on a scene: not in the fast subset
+
 MAX_IMAGE_SIZE = 96
 """Small photos, and 6 of the corner's 10: stereo takes seconds."""
 NUM_VIEWS = 6
