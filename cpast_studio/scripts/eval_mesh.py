@@ -40,7 +40,9 @@ class EvalMesh:
     auc-steps thresholds (i - 1/2) * auc-max / auc-steps (a perfect mesh: 100). Color (both meshes
     colored): mean L1 distance between the chromaticities rgb/(r+g+b) of each gt sample and of the
     prediction at its closest point (if within the largest threshold), over all and over colored gt
-    samples, next to the same error for the prediction turned gray (ratio ~1: no better than gray)."""
+    samples, next to the same error for the prediction turned gray (ratio ~1: no better than gray);
+    with --data, also over the gt samples a training color photo sees (seen_by_color) and the rest
+    (gray_only), where the color is the field's extrapolation."""
 
     pred: Path
     """The predicted mesh (PLY/OBJ/...), e.g. from ns-extract-mesh (neuralrecon-w: in the SfM frame, as ns-train writes it)."""
