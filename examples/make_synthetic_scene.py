@@ -18,6 +18,14 @@ Everything is in one random similarity-transformed "world" frame, like a
 real SfM result. Usage:
 
     python examples/make_synthetic_scene.py --output examples/theater --scene theater --seed 0
+
+A photo set for ns-process-data (SfM), like a folder of archival scans (docs/sfm.md):
+
+    python examples/make_synthetic_scene.py --output scans --scene town_hall --textured \
+        --photo-size 800 1600 --supersample 1 --photos-only
+
+--photos-only writes scans/photos/ (the photos, and masks/ of the masked ones) and keeps the
+truth apart in scans/truth/ (sparse/0 with the true cameras and poses, gt_mesh.ply, scene.json).
 """
 
 import argparse
@@ -38,9 +46,11 @@ from synthetic.colmap_writer import (  # noqa: E402
 from synthetic.observations import dense_cloud, sparse_cloud  # noqa: E402
 from synthetic.occluders import place_occluder  # noqa: E402
 from synthetic.render import develop, render_view, sample_lighting, sample_style  # noqa: E402
+from synthetic.scans import develop_scan, sample_scan_style  # noqa: E402
 from synthetic.views import sample_views  # noqa: E402
+from synthetic.weathering import weather_building  # noqa: E402
 
-SPECIAL_NAMES = {"theater": "Théâtre 1908", "chapel": "Chapelle Saint-Éloi 1895"}
+SPECIAL_NAMES = {"theater": "Théâtre 1908", "chapel": "Chapelle Saint-Éloi 1895", "town_hall": "Hôtel de Ville 1882"}
 SIGNATURE_VISIBLE = 0.003  # fraction of a photo's pixels showing the signature part to count as "visible"
 
 
@@ -55,6 +65,12 @@ def parse_args(argv=None):
     parser.add_argument("--dense-points", type=int, default=30000)
     parser.add_argument("--sparse-points", type=int, default=1500)
     parser.add_argument("--supersample", type=int, default=2, help="rays per pixel along each axis")
+    parser.add_argument("--photo-size", type=int, nargs=2, default=(160, 320), metavar=("MIN", "MAX"),
+                        help="range of the photos' longest side in px")
+    parser.add_argument("--textured", action="store_true",
+                        help="weathered stone, signs and window frames, developed as film scans (for SfM)")
+    parser.add_argument("--photos-only", action="store_true",
+                        help="OUTPUT/photos (photos, masks/) and OUTPUT/truth (sparse/0, gt_mesh.ply, scene.json), no dense points")
     return parser.parse_args(argv)
 
 
@@ -170,19 +186,23 @@ def render_photos(args, rng, building, views):
                   for view, occ, light in zip(views, occluders, lightings)]
     signature_fractions = np.array([r.signature_coverage.mean() for r in renderings])
     modes = choose_modes(rng, signature_fractions, args.gray_fraction)
-    styles = [sample_style(rng, mode) for mode in modes]
-    photos = [develop(r.radiance, style, rng) for r, style in zip(renderings, styles)]
+    if args.textured:
+        styles = [sample_scan_style(rng, mode, max(view.width, view.height)) for mode, view in zip(modes, views)]
+        photos = [develop_scan(r.radiance, style, rng) for r, style in zip(renderings, styles)]
+    else:
+        styles = [sample_style(rng, mode) for mode in modes]
+        photos = [develop(r.radiance, style, rng) for r, style in zip(renderings, styles)]
     masks = [occluder_mask(r.occluder_coverage) if r.occluder_coverage.any() else None for r in renderings]
     return occluders, photos, styles, masks, lightings, signature_fractions
 
 
-def write_photos(output, names, photos, styles, masks):
-    (output / "images").mkdir(parents=True, exist_ok=True)
+def write_photos(images, masks_folder, names, photos, styles, masks):
+    images.mkdir(parents=True, exist_ok=True)
     for name, photo, style, mask in zip(names, photos, styles, masks):
-        write_photo(output / "images" / name, photo, style.file_format, style.jpeg_quality)
+        write_photo(images / name, photo, style.file_format, style.jpeg_quality)
         if mask is not None:
-            (output / "masks").mkdir(exist_ok=True)
-            write_photo(output / "masks" / f"{name}.png", mask, "png")
+            masks_folder.mkdir(exist_ok=True)
+            write_photo(masks_folder / f"{name}.png", mask, "png")
 
 
 def scene_metadata(args, building, world, views, names, styles, masks, lightings, occluders, signature_fractions):
@@ -222,37 +242,48 @@ def scene_metadata(args, building, world, views, names, styles, masks, lightings
     }
 
 
+def write_dense_points(output, rng, args, views, building, occluders, photos, width_m, bounds, world):
+    """dense/sparse (the model's copy) and dense/fused.ply(.vis), as COLMAP's fusion writes them."""
+    copy_model(output / "sparse" / "0", output / "dense" / "sparse")
+    dense = dense_cloud(rng, views, building.solids, occluders, photos, args.dense_points,
+                        noise_std=0.002 * width_m, outlier_fraction=0.005, bounds=bounds)
+    fused = output / "dense" / "fused.ply"
+    write_fused_ply(fused, world.points(dense.points), world.directions(dense.normals), dense.colors)
+    write_fused_vis(output / "dense" / "fused.ply.vis", dense.view_lists)
+
+
 def main(argv=None):
     args = parse_args(argv)
     start = time.time()
     output = args.output
-    rng_world, rng_views, rng_photos, rng_dense, rng_sparse, rng_model = np.random.default_rng(args.seed).spawn(6)
+    streams = np.random.default_rng(args.seed).spawn(7)
+    rng_world, rng_views, rng_photos, rng_dense, rng_sparse, rng_model, rng_texture = streams
     building = BUILDINGS[args.scene]()
+    if args.textured:
+        weather_building(building, rng_texture)
     lo, hi = building.horizontal_bbox()
     world = WorldTransform.sample(rng_world, float(np.max(hi - lo)))
-    views = sample_views(rng_views, building, args.num_views)
+    views = sample_views(rng_views, building, args.num_views, args.photo_size)
     occluders, photos, styles, masks, lightings, signature_fractions = render_photos(args, rng_photos, building, views)
     names = image_names(args.scene, styles)
-    write_photos(output, names, photos, styles, masks)
+    images, masks_folder, truth = ((output / "photos", output / "photos" / "masks", output / "truth") if args.photos_only
+                                   else (output / "images", output / "masks", output))
+    write_photos(images, masks_folder, names, photos, styles, masks)
     print(f"rendered {len(views)} photos in {time.time() - start:.1f}s")
 
     width_m = float(np.max(hi - lo))
     bounds = building_bounds(building)
     sparse = sparse_cloud(rng_sparse, views, building.solids, occluders, photos, args.sparse_points,
                           pixel_noise=0.5, outlier_fraction=0.015, bounds=bounds)
-    write_sparse_model(output / "sparse" / "0", views, names, world, sparse, rng_model)
-    copy_model(output / "sparse" / "0", output / "dense" / "sparse")
-    dense = dense_cloud(rng_dense, views, building.solids, occluders, photos, args.dense_points,
-                        noise_std=0.002 * width_m, outlier_fraction=0.005, bounds=bounds)
-    fused = output / "dense" / "fused.ply"
-    write_fused_ply(fused, world.points(dense.points), world.directions(dense.normals), dense.colors)
-    write_fused_vis(output / "dense" / "fused.ply.vis", dense.view_lists)
-    print(f"wrote {len(sparse.points)} sparse and {len(dense.points)} dense points at {time.time() - start:.1f}s")
+    write_sparse_model(truth / "sparse" / "0", views, names, world, sparse, rng_model)
+    if not args.photos_only:
+        write_dense_points(output, rng_dense, args, views, building, occluders, photos, width_m, bounds, world)
+    print(f"wrote {len(sparse.points)} sparse points{'' if args.photos_only else ' and the dense points'} at {time.time() - start:.1f}s")
 
-    ground_truth_mesh(building, world).export(output / "gt_mesh.ply")
+    ground_truth_mesh(building, world).export(truth / "gt_mesh.ply")
     metadata = scene_metadata(args, building, world, views, names, styles, masks, lightings, occluders,
                               signature_fractions)
-    (output / "scene.json").write_text(json.dumps(metadata, indent=1, ensure_ascii=False), encoding="utf-8")
+    (truth / "scene.json").write_text(json.dumps(metadata, indent=1, ensure_ascii=False), encoding="utf-8")
     print(f"done in {time.time() - start:.1f}s: {output}")
 
 

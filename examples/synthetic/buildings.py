@@ -19,6 +19,7 @@ TERRACOTTA_RED = (0.78, 0.16, 0.10)
 COPPER_GREEN = (0.28, 0.62, 0.50)
 SLATE = (0.30, 0.31, 0.35)
 DARK_METAL = (0.22, 0.20, 0.19)
+COBALT_BLUE = (0.16, 0.26, 0.62)
 
 
 @dataclass
@@ -203,4 +204,55 @@ def chapel():
     )
 
 
-BUILDINGS = {"theater": theater, "chapel": chapel}
+def _clock(center_xz, y_face, radius):
+    """Octagonal clock face standing 0.2 m proud of a wall that faces -y at y_face."""
+    angles = np.linspace(0, 2 * np.pi, 8, endpoint=False) + np.pi / 8
+    rim = np.stack([center_xz[0] + radius * np.cos(angles), center_xz[1] + radius * np.sin(angles)], axis=1)
+    vertices = [(x, y, z) for x, z in rim for y in (y_face - 0.2, y_face)]
+    return polyhedron(vertices, material=Material(LIGHT_STONE), part="clock")
+
+
+def _hipped_roof(x_half, y0, y1, z_eaves, z_ridge, ridge_half):
+    """Four-sided roof over [-x_half, x_half] x [y0, y1], its ridge along x."""
+    ym = (y0 + y1) / 2
+    eaves = [(x, y, z_eaves) for x in (-x_half, x_half) for y in (y0, y1)]
+    return polyhedron(eaves + [(-ridge_half, ym, z_ridge), (ridge_half, ym, z_ridge)],
+                      material=Material(SLATE, "slate"), part="roof")
+
+
+def town_hall():
+    """Town hall: a long two-storey block under a hipped slate roof, two end pavilions with gables,
+    and a clock tower over the entrance under a blue pyramid roof."""
+    windows = {"bay": 3.4, "floor": 4.5, "z0": 1.2, "floors": 2}
+    pavilion_windows = {"bay": 3.0, "floor": 4.5, "z0": 1.2, "floors": 2, "width": 0.2}
+    tower_windows = {"bay": 7.0, "floor": 4.0, "z0": 9.5, "floors": 2, "width": 0.12, "height": 0.3}
+    solids = [_plaza(42.0, -44.0, 38.0)]
+    solids.append(box((-22.5, -2.6, 0), (22.5, 16.6, 0.6), material=_stone(LIGHT_STONE), part="plinth"))
+    solids.append(box((-16, 0, 0.6), (16, 14, 10), material=_stone(WARM_BEIGE, windows=windows), part="body"))
+    solids.append(_hipped_roof(16.3, -0.3, 14.3, 10, 14.5, 10.0))
+    for side in (-1, 1):
+        x0, x1 = sorted((side * 16.0, side * 22.0))
+        solids.append(box((x0, -2, 0.6), (x1, 16, 12), material=_stone(SANDSTONE, windows=pavilion_windows),
+                          part="pavilion"))
+        solids.append(gable_prism(x0 - 0.3, x1 + 0.3, -2.3, 16.3, 12, 16.5, ridge_along="y",
+                                  material=Material(SLATE, "slate"), part="pavilion_roof"))
+    solids.append(box((-3.5, -3.5, 0.6), (3.5, 3.5, 24), material=_stone(SANDSTONE, windows=tower_windows),
+                      part="tower"))
+    solids.append(box((-3.9, -3.9, 24), (3.9, 3.9, 24.6), material=_stone(LIGHT_STONE), part="tower_cornice"))
+    solids.append(_clock((0.0, 19.5), -3.5, 1.6))
+    solids.append(pyramid((0, 0, 24.6), 3.9 * np.sqrt(2), 7.5, 4, rotation=np.pi / 4, part="tower_roof",
+                          material=Material(COBALT_BLUE, "slate", {"contrast": 0.12})))
+    solids.append(cylinder((0, 0), 0.08, 31.0, 34.5, sections=8, material=Material(DARK_METAL), part="flagpole"))
+    solids += _stepped_plinth(5.5, -7.0, -2.6, 0.2, 3, 0.5)
+    return Building(
+        name="town_hall",
+        solids=solids,
+        signature_part="tower_roof",
+        signature_description="cobalt blue slate roof of the clock tower",
+        look_at=np.array([0.0, 6.0, 11.0]),
+        detail_box=(np.array([-16.0, -4.0, 1.5]), np.array([16.0, 0.0, 10.0])),
+        bounding_radius=29.0,
+    )
+
+
+BUILDINGS = {"theater": theater, "chapel": chapel, "town_hall": town_hall}

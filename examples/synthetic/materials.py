@@ -92,13 +92,14 @@ class Material:
 
     def albedo(self, points, normals):
         """Albedo [num, 3] at surface points [num, 3] with normals [num, 3]."""
-        factor = self._pattern_factor(points, normals)
+        factor = self.pattern_factor(points, normals)
         rgb = np.clip(np.asarray(self.base)[None, :] * factor[:, None], 0, 1)
         if self.windows is not None:
             rgb[_windows(points, normals, self.windows)] = self.window_color
         return rgb
 
-    def _pattern_factor(self, points, normals):
+    def pattern_factor(self, points, normals):
+        """Multiplicative pattern [num] on the base colour at points [num, 3] with normals [num, 3]."""
         contrast = self.params.get("contrast", 0.16)
         if self.pattern == "ashlar":
             return _ashlar(points, normals, self.params.get("course", 0.6), self.params.get("block", 1.3), contrast)

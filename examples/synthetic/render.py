@@ -55,16 +55,20 @@ class Rendering:
     signature_coverage: np.ndarray  # [H, W] fraction of the pixel showing the signature part
 
 
+MAX_RAYS_PER_CHUNK = 1 << 20
+"""Rays cast at once: a 1600 px photo is cast in a few chunks (about 1 GB each), the demo's in one."""
+
+
 def render_view(view, solids, occluders, lighting, signature_part, supersample=2):
     """Radiance and coverage maps of one view; occluders are rendered for this view only."""
     scene = list(solids) + list(occluders)
     origins, dirs = view.pixel_rays(supersample)  # [H * W * s * s, 3] each
-    t, solid_index, normals = cast_rays(scene, origins, dirs)
-    radiance = background_radiance(origins, dirs, lighting)  # [num_rays, 3]
-    hit = solid_index >= 0
-    points = origins[hit] + t[hit, None] * dirs[hit]
-    albedo = _albedo(scene, solid_index[hit], points, normals[hit])
-    radiance[hit] = _shade(scene, points, normals[hit], albedo, lighting)
+    rays_per_row = view.width * supersample * supersample
+    rows_per_chunk = max(1, MAX_RAYS_PER_CHUNK // rays_per_row)
+    chunks = [_cast_and_shade(scene, origins[start:stop], dirs[start:stop], lighting)
+              for start, stop in _row_chunks(view.height, rows_per_chunk, rays_per_row)]
+    radiance = np.concatenate([chunk[0] for chunk in chunks])  # [num_rays, 3]
+    solid_index = np.concatenate([chunk[1] for chunk in chunks])  # [num_rays]
     is_occluder = np.zeros(len(scene) + 1, dtype=bool)
     is_occluder[len(solids):-1] = True  # index -1 (a miss) maps to the last, False entry
     is_signature = np.array([s.part == signature_part for s in scene] + [False])
@@ -77,6 +81,23 @@ def render_view(view, solids, occluders, lighting, signature_part, supersample=2
         occluder_coverage=per_pixel(is_occluder[solid_index].astype(float))[..., 0],
         signature_coverage=per_pixel(is_signature[solid_index].astype(float))[..., 0],
     )
+
+
+def _row_chunks(height, rows_per_chunk, rays_per_row):
+    """(start, stop) ray ranges of whole pixel rows."""
+    return [(row * rays_per_row, min(row + rows_per_chunk, height) * rays_per_row)
+            for row in range(0, height, rows_per_chunk)]
+
+
+def _cast_and_shade(scene, origins, dirs, lighting):
+    """Radiance [num_rays, 3] and hit solid index [num_rays] (-1: sky or far ground)."""
+    t, solid_index, normals = cast_rays(scene, origins, dirs)
+    radiance = background_radiance(origins, dirs, lighting)  # [num_rays, 3]
+    hit = solid_index >= 0
+    points = origins[hit] + t[hit, None] * dirs[hit]
+    albedo = _albedo(scene, solid_index[hit], points, normals[hit])
+    radiance[hit] = _shade(scene, points, normals[hit], albedo, lighting)
+    return radiance, solid_index
 
 
 def _albedo(scene, solid_index, points, normals):
@@ -137,6 +158,14 @@ class PhotoStyle:
     film_red_sensitivity: float  # 1: panchromatic grey conversion, 0: orthochromatic
     jpeg_quality: int
 
+    def falloff(self, height, width):
+        """Multiplicative exposure falloff [H, W] of the print: the lens's vignetting."""
+        return _vignette(height, width, self.vignette)
+
+    def grain_noise(self, rng, shape):
+        """Additive film grain of the given shape: independent per pixel."""
+        return rng.normal(0, self.grain, shape)
+
     @property
     def gray_weights(self):
         return self.film_red_sensitivity * PANCHROMATIC + (1 - self.film_red_sensitivity) * ORTHOCHROMATIC
@@ -172,10 +201,10 @@ def develop(radiance, style, rng):
     image = np.clip(image * style.exposure, 0, 1) ** (1 / style.gamma)
     image = np.clip(0.5 + (image - 0.5) * style.contrast, 0, 1)
     image = style.black_level + (1 - style.black_level) * image
-    image = image * _vignette(*image.shape[:2], style.vignette)[..., None]
+    image = image * style.falloff(*image.shape[:2])[..., None]
     if style.blur_sigma > 0.05:
         image = cv2.GaussianBlur(image, (0, 0), style.blur_sigma).reshape(image.shape)
-    image = image + rng.normal(0, style.grain, image.shape[:2] + (1,) if style.mode != "color" else image.shape)
+    image = image + style.grain_noise(rng, image.shape[:2] + (1,) if style.mode != "color" else image.shape)
     image = np.clip(image, 0, 1)
     if style.mode == "sepia":
         image = SEPIA_HIGHLIGHT * image ** SEPIA_CURVE  # [H, W, 3]

@@ -91,9 +91,9 @@ def look_at_rotation(center, target, roll):
     return roll_about_forward @ rotation
 
 
-def sample_image_size(rng):
-    """(width, height): longest side 160..320 px, varied aspect ratio."""
-    longest = int(rng.integers(160, 321))
+def sample_image_size(rng, long_side=(160, 320)):
+    """(width, height): longest side in long_side (px, inclusive), varied aspect ratio."""
+    longest = int(rng.integers(long_side[0], long_side[1] + 1))
     aspect = ASPECT_RATIOS[rng.integers(len(ASPECT_RATIOS))]  # width / height
     if aspect >= 1:
         return longest, max(96, int(round(longest / aspect)))
@@ -166,8 +166,9 @@ def _inside_building(point, building, margin=2.0):
     return bool(np.all(point[:2] > lo - margin) and np.all(point[:2] < hi + margin))
 
 
-def sample_views(rng, building, num_views):
-    """num_views views with shuffled camera models (each model used when num_views >= 5)."""
+def sample_views(rng, building, num_views, long_side=(160, 320)):
+    """num_views views with shuffled camera models (each model used when num_views >= 5), their
+    longest sides in long_side (px)."""
     models = [CAMERA_MODELS[i % len(CAMERA_MODELS)] for i in range(num_views)]
     rng.shuffle(models)
     views = []
@@ -177,7 +178,7 @@ def sample_views(rng, building, num_views):
         center, target = _sample_pose(rng, building, kind, elevated)
         while _inside_building(center, building):
             center, target = _sample_pose(rng, building, kind, elevated)
-        width, height = sample_image_size(rng)
+        width, height = sample_image_size(rng, long_side)
         focal = _focal_length(rng, building, kind, center, width, height)
         camera = make_camera(index + 1, models[index], width, height, focal, rng)
         rotation = look_at_rotation(center, target, np.deg2rad(rng.normal(0, 1.5)))
