@@ -67,6 +67,8 @@ def parse_args(argv=None):
     parser.add_argument("--supersample", type=int, default=2, help="rays per pixel along each axis")
     parser.add_argument("--photo-size", type=int, nargs=2, default=(160, 320), metavar=("MIN", "MAX"),
                         help="range of the photos' longest side in px")
+    parser.add_argument("--azimuth-span", type=float, default=230.0,
+                        help="degrees around the front the photos are taken from (close-ups within 120)")
     parser.add_argument("--textured", action="store_true",
                         help="weathered stone, signs and window frames, developed as film scans (for SfM)")
     parser.add_argument("--photos-only", action="store_true",
@@ -263,7 +265,7 @@ def main(argv=None):
         weather_building(building, rng_texture)
     lo, hi = building.horizontal_bbox()
     world = WorldTransform.sample(rng_world, float(np.max(hi - lo)))
-    views = sample_views(rng_views, building, args.num_views, args.photo_size)
+    views = sample_views(rng_views, building, args.num_views, args.photo_size, args.azimuth_span)
     occluders, photos, styles, masks, lightings, signature_fractions = render_photos(args, rng_photos, building, views)
     names = image_names(args.scene, styles)
     images, masks_folder, truth = ((output / "photos", output / "photos" / "masks", output / "truth") if args.photos_only

@@ -144,16 +144,18 @@ def max_normalized_radius(camera):
     return float(np.linalg.norm(normalized, axis=1).max()) if np.isfinite(normalized).all() else np.inf
 
 
-def _sample_pose(rng, building, kind, elevated):
-    """Camera centre and look-at target in the local frame."""
+def _sample_pose(rng, building, kind, elevated, azimuth_span):
+    """Camera centre and look-at target in the local frame; azimuths within azimuth_span degrees
+    (close-ups within 120) around the front."""
     if kind == "detail":
         lo, hi = building.detail_box
         target = rng.uniform(lo, hi)
-        azimuth = np.deg2rad(rng.uniform(-60, 60))
+        half_span = min(60, azimuth_span / 2)
+        azimuth = np.deg2rad(rng.uniform(-half_span, half_span))
         distance = rng.uniform(16, 30)
     else:
         target = building.look_at + rng.normal(0, 1.5, 3)
-        azimuth = np.deg2rad(rng.uniform(-115, 115))
+        azimuth = np.deg2rad(rng.uniform(-azimuth_span / 2, azimuth_span / 2))
         distance = building.bounding_radius * rng.uniform(1.6, 2.8)
     height = rng.uniform(9, 26) if elevated else rng.uniform(1.4, 2.6)
     away = np.array([np.sin(azimuth), -np.cos(azimuth)])  # azimuth 0: straight in front (-y)
@@ -166,18 +168,18 @@ def _inside_building(point, building, margin=2.0):
     return bool(np.all(point[:2] > lo - margin) and np.all(point[:2] < hi + margin))
 
 
-def sample_views(rng, building, num_views, long_side=(160, 320)):
+def sample_views(rng, building, num_views, long_side=(160, 320), azimuth_span=230.0):
     """num_views views with shuffled camera models (each model used when num_views >= 5), their
-    longest sides in long_side (px)."""
+    longest sides in long_side (px), from within azimuth_span degrees around the front."""
     models = [CAMERA_MODELS[i % len(CAMERA_MODELS)] for i in range(num_views)]
     rng.shuffle(models)
     views = []
     for index in range(num_views):
         kind = "detail" if rng.random() < 0.25 else "full"
         elevated = kind == "full" and rng.random() < 0.35
-        center, target = _sample_pose(rng, building, kind, elevated)
+        center, target = _sample_pose(rng, building, kind, elevated, azimuth_span)
         while _inside_building(center, building):
-            center, target = _sample_pose(rng, building, kind, elevated)
+            center, target = _sample_pose(rng, building, kind, elevated, azimuth_span)
         width, height = sample_image_size(rng, long_side)
         focal = _focal_length(rng, building, kind, center, width, height)
         camera = make_camera(index + 1, models[index], width, height, focal, rng)
