@@ -26,11 +26,12 @@ def neus_optimizers(lr: float, max_steps: int, warm_up_end: int, groups=("fields
     }
 
 
-def neus_w_trainer_config(method_name: str = "neus-w") -> TrainerConfig:
+def neus_w_trainer_config(method_name: str = "neus-w", faster_method: str = "neus-w-fast") -> TrainerConfig:
     """The paper's sizes: 8 x 512 SDF MLP, 4 x 256 color MLP, 2048 rays, 100k steps (GPU)."""
     max_steps = 100_000
     return TrainerConfig(
         method_name=method_name,
+        faster_method=faster_method,
         max_num_iterations=max_steps,
         steps_per_save=5000,
         mesh_resolution=512,
@@ -77,9 +78,8 @@ def neus_w_fast_trainer_config(method_name: str = "neus-w-fast", max_steps: int 
                 num_importance=32,
                 num_upsample_steps=2,
                 num_background_samples=16,
-                # Off: on the demo (cpast-fast, 600 steps) it scored F1 23.3 vs 24.6 at 1% without it.
-                # These sizes for --pipeline.model.occupancy-grid: a cell the spacing of 32 samples,
-                # refreshes (each about one step's cost) from the end of the lr warm-up, every 50 steps.
+                # Off: no better on the demo (docs/cpast_fast_defaults.md). Its sizes when switched
+                # on: a cell the spacing of 32 samples, refreshed from the end of the warm-up.
                 occupancy_grid=False,
                 occupancy_grid_resolution=64,
                 occupancy_grid_warmup=50,
