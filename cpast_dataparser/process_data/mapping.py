@@ -1,0 +1,78 @@
+"""Incremental mapping of an archival photo set: COLMAP's mapper, its largest model kept, and
+the photos it posed where their own verified matches disagree taken out again.
+
+Repetitive facades (rows of windows, courses of ashlar) give photo pairs whose verified matches
+are consistent but wrong (one window over): COLMAP's mapper can register a photo on them, and
+its reprojection errors do not show it, as bundle adjustment fitted it to those matches. The
+photo's other verified pairs do show it (docs/sfm.md).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Dict, List
+
+from cpast_dataparser.process_data.pair_agreement import image_agreement, verified_pairs
+from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.errors import CpastUserError
+
+MIN_REGISTERED_PHOTOS = 2
+"""Fewer posed photos is no model; more would discard the small models archival sets can give."""
+RANDOM_SEED = 0
+"""Fixed, so that the same photos give the same model."""
+MIN_AGREEMENT = 0.6
+"""A posed photo whose verified matches to the other posed photos agree with the model less than
+this is dropped: correct poses agree with 80-97% of them, wrong ones with about half."""
+
+
+def map_photos(database: Path, photos_folder: Path, work_dir: Path, num_photos: int):
+    """The model with the most posed photos, without the photos its verified pairs contradict."""
+    models = pycolmap.incremental_mapping(database, photos_folder, work_dir / "models", _options())
+    largest = max(models.values(), key=lambda model: model.num_reg_images(), default=None)
+    if largest is None or largest.num_reg_images() < MIN_REGISTERED_PHOTOS:
+        raise CpastUserError(
+            f"{photos_folder}: COLMAP could not pose any two of the {num_photos} photos (too few features matched "
+            "between them); it needs photos of the same building from overlapping viewpoints.")
+    if len(models) > 1:
+        print(f"  {len(models)} separate models; the largest, with {largest.num_reg_images()} photos, is kept")
+    return drop_disagreeing_photos(largest, verified_pairs(database))
+
+
+def report(model, photos: List, photos_folder: Path) -> None:
+    """Prints how many photos were posed; a warning names those left out."""
+    registered = {model.images[image_id].name for image_id in model.reg_image_ids()}
+    left_out = [photo.name for photo in photos if photo.name not in registered]
+    if left_out:
+        print(f"warning: {len(left_out)} of {len(photos)} photos in {photos_folder} could not be posed and are left out "
+              f"of the model: {', '.join(left_out[:10])}{', ...' if len(left_out) > 10 else ''}", file=sys.stderr)
+    print(f"posed {len(registered)} of {len(photos)} photos, {model.num_points3D()} sparse points, "
+          f"mean reprojection error {model.compute_mean_reprojection_error():.2f} px")
+
+
+def _options():
+    options = pycolmap.IncrementalPipelineOptions()
+    options.min_model_size = MIN_REGISTERED_PHOTOS  # small archival sets: keep a model of a few photos
+    options.random_seed = RANDOM_SEED
+    return options
+
+
+def drop_disagreeing_photos(model, pairs: List):
+    """`model` without the photos whose verified pairs it explains less than MIN_AGREEMENT
+    (the worst first, one at a time, as one wrong pose lowers its partners' agreement too),
+    bundle-adjusted again if any was dropped."""
+    dropped: Dict[str, float] = {}
+    while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
+        agreement = image_agreement(model, pairs)
+        worst = min(agreement, key=agreement.get, default=None)
+        if worst is None or agreement[worst] >= MIN_AGREEMENT:
+            break
+        dropped[worst] = agreement[worst]
+        model.deregister_frame(model.find_image_with_name(worst).frame_id)
+    if dropped:
+        print(f"warning: {len(dropped)} photo(s) posed where their verified matches disagree, left out: "
+              + ", ".join(f"{name} ({share:.0%} agree)" for name, share in dropped.items()), file=sys.stderr)
+        options = pycolmap.BundleAdjustmentOptions()
+        options.print_summary = False
+        pycolmap.bundle_adjustment(model, options)
+    return model

@@ -1,0 +1,98 @@
+"""The checks of ns-process-data's mapping on a small exact model (8 cameras around a box of
+points, the verified matches their exact projections): a photo posed at the wrong place is
+dropped by the agreement of its verified pairs, and the pose errors of the benchmark survive the
+model's own similarity frame and single wrong poses."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cpast_dataparser.process_data.mapping import drop_disagreeing_photos
+from cpast_dataparser.process_data.pair_agreement import image_agreement
+from cpast_dataparser.pycolmap_import import pycolmap
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples"))
+from synthetic.pose_errors import pose_errors  # noqa: E402
+
+NUM_VIEWS = 8
+WIDTH, HEIGHT, FOCAL = 640, 480, 600.0
+
+
+def look_at(center: np.ndarray, target: np.ndarray) -> pycolmap.Rigid3d:
+    forward = (target - center) / np.linalg.norm(target - center)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    rotation = np.stack([right, np.cross(forward, right), forward])  # rows: camera x (right), y (down), z
+    return pycolmap.Rigid3d(pycolmap.Rotation3d(rotation), -rotation @ center)
+
+
+def exact_model(rng):
+    """(reconstruction, points [n, 3]): NUM_VIEWS cameras on an arc of 120 degrees at 10 units,
+    looking at points in a 4-unit box at the origin."""
+    model = pycolmap.Reconstruction()
+    for index, azimuth in enumerate(np.deg2rad(np.linspace(-60, 60, NUM_VIEWS))):
+        camera = pycolmap.Camera.create_from_model_name(index + 1, "PINHOLE", FOCAL, WIDTH, HEIGHT)
+        model.add_camera_with_trivial_rig(camera)
+        center = np.array([10 * np.sin(azimuth), -10 * np.cos(azimuth), rng.uniform(1, 3)])
+        image = pycolmap.Image(name=f"img_{index}.png", keypoints=np.zeros((0, 2)), camera_id=index + 1, image_id=index + 1)
+        model.add_image_with_trivial_frame(image, look_at(center, rng.normal(0, 0.3, 3)))
+    return model, rng.uniform(-2, 2, (400, 3))
+
+
+def project(model, name: str, points: np.ndarray) -> np.ndarray:
+    image = model.find_image_with_name(name)
+    cam_points = points @ image.cam_from_world().rotation.matrix().T + image.cam_from_world().translation
+    return model.cameras[image.camera_id].img_from_cam(cam_points)  # [n, 2]
+
+
+def verified_pairs(model, points, rng):
+    """Every pair's matches: 200 shared points, projected with 0.3 px of noise."""
+    names = sorted(model.images[i].name for i in model.reg_image_ids())
+    pairs = []
+    for a, first in enumerate(names):
+        for second in names[a + 1:]:
+            shared = points[rng.choice(len(points), 200, replace=False)]
+            pairs.append((first, second, project(model, first, shared) + rng.normal(0, 0.3, (200, 2)),
+                          project(model, second, shared) + rng.normal(0, 0.3, (200, 2))))
+    return pairs
+
+
+def rotate_pose(model, name: str, degrees: float) -> None:
+    """The photo's pose in `model` tilted about its horizontal axis (a wrong registration)."""
+    image = model.find_image_with_name(name)
+    turn = pycolmap.Rotation3d(np.array([np.sin(np.deg2rad(degrees) / 2), 0.0, 0.0, np.cos(np.deg2rad(degrees) / 2)]))
+    model.frames[image.frame_id].rig_from_world = pycolmap.Rigid3d(turn, np.zeros(3)) * image.cam_from_world()
+
+
+def test_a_photo_posed_at_the_wrong_place_is_dropped(capsys):
+    rng = np.random.default_rng(0)
+    model, points = exact_model(rng)
+    pairs = verified_pairs(model, points, rng)
+    assert min(image_agreement(model, pairs).values()) > 0.99  # the true poses explain their matches
+    drop_disagreeing_photos(model, pairs)
+    assert model.num_reg_images() == NUM_VIEWS
+    rotate_pose(model, "img_3.png", 5.0)
+    agreement = image_agreement(model, pairs)
+    assert agreement["img_3.png"] < 0.3 and all(share > 0.75 for name, share in agreement.items() if name != "img_3.png")
+    drop_disagreeing_photos(model, pairs)
+    assert sorted(model.images[i].name for i in model.reg_image_ids()) == [f"img_{i}.png" for i in range(NUM_VIEWS) if i != 3]
+    assert "img_3.png" in capsys.readouterr().err
+
+
+def test_pose_errors_after_a_similarity_and_with_a_wrong_pose():
+    rng = np.random.default_rng(1)
+    truth, _ = exact_model(rng)
+    estimate = pycolmap.Reconstruction(truth)
+    estimate.transform(pycolmap.Sim3d(0.37, pycolmap.Rotation3d(np.array([0.3, -0.2, 0.5, 0.78]) / np.linalg.norm([0.3, -0.2, 0.5, 0.78])),
+                                      np.array([5.0, -2.0, 11.0])))
+    errors = pose_errors(estimate, truth, width=4.0)
+    assert errors.accurate().all() and np.nanmax(errors.rotation_deg) < 1e-4 and np.nanmax(errors.center) < 1e-6
+    rotate_pose(estimate, "img_5.png", 10.0)
+    estimate.deregister_frame(estimate.find_image_with_name("img_1.png").frame_id)
+    errors = pose_errors(estimate, truth, width=4.0)
+    by_name = dict(zip(errors.names, errors.rotation_deg))
+    assert by_name["img_5.png"] == pytest.approx(10.0, abs=1e-3) and np.isnan(by_name["img_1.png"])
+    summary = errors.summary()
+    assert (summary["photos"], summary["posed"], summary["accurate"]) == (NUM_VIEWS, NUM_VIEWS - 1, NUM_VIEWS - 2)
