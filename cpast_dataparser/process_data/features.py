@@ -45,12 +45,19 @@ def write_colmap_masks(photos: List[Photo], folder: Path) -> Path:
     return folder
 
 
+FIRST_OCTAVE = 0
+"""SIFT's first octave at the photo's own resolution (COLMAP: -1, twice upsampled): the upsampled
+octave finds the grain of a scan, 3 times the keypoints, matched 10 times slower, into a larger
+but wrong model on the textured theater (docs/sfm.md)."""
+
+
 def extraction_options(max_image_size: int, max_num_features: int) -> pycolmap.FeatureExtractionOptions:
-    """COLMAP's SIFT options but the size and the number of features; domain-size pooling, which
-    COLMAP suggests for hard sets, confirmed no more matches here at 3 times the time (docs/sfm.md)."""
+    """COLMAP's SIFT options but the size, the number of features and FIRST_OCTAVE; domain-size
+    pooling, which COLMAP suggests for hard sets, gave no more right matches here at 3 times the time."""
     options = pycolmap.FeatureExtractionOptions()
     options.max_image_size = max_image_size
     options.sift.max_num_features = max_num_features
+    options.sift.first_octave = FIRST_OCTAVE
     return options
 
 
