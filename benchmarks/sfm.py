@@ -1,0 +1,107 @@
+"""How well `ns-process-data images` poses the generator's textured photo sets (issue 18).
+
+    python benchmarks/sfm.py                       # theater (the issue's set) and chapel (unseen)
+    python benchmarks/sfm.py --sets theater        # one of them
+
+Each set is generated once into --cache (examples/make_synthetic_scene.py --textured
+--photos-only: photos/ with masks, truth/ apart; the theater takes ~10 minutes on 2 cores, the
+chapel 75) and posed from its photos alone; the posed cameras are compared with the
+true ones after a robust similarity alignment (examples/synthetic/pose_errors.py). A photo counts
+as accurate with rotation error under 1 degree and camera-centre error under 1% of the
+building's width. Prints a table and writes benchmarks/results/sfm.md and sfm.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2  # noqa: F401  (before pycolmap: PNG writes hang otherwise)
+import pycolmap
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "examples"))
+sys.path.insert(0, str(REPO / "benchmarks"))
+from speed import machine  # noqa: E402
+from synthetic.pose_errors import pose_errors  # noqa: E402
+
+RESULTS = REPO / "benchmarks" / "results"
+SETS = {
+    "theater": ["--scene", "theater", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
+    "chapel": ["--scene", "chapel", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
+}
+"""The issue's set (40 photos, 800-1600 px) and a building the tests do not pose (Done when: 640 px and larger)."""
+GENERATOR_FLAGS = ["--textured", "--photos-only", "--supersample", "1"]
+
+
+def photo_set(cache: Path, name: str) -> Path:
+    """The set's folder (photos/, truth/), generated when missing."""
+    folder = cache / name
+    if not (folder / "truth" / "scene.json").is_file():
+        command = [sys.executable, str(REPO / "examples" / "make_synthetic_scene.py"), "--output", str(folder), *SETS[name],
+                   *GENERATOR_FLAGS]
+        print(f"generating {name}: {' '.join(command[1:])}", flush=True)
+        subprocess.run(command, check=True)
+    return folder
+
+
+def pose_set(folder: Path, workspace: Path) -> float:
+    """Seconds `ns-process-data images` takes on the set's photos."""
+    command = [sys.executable, "-m", "cpast_dataparser.process_data.command", "images", "--data", str(folder / "photos"),
+               "--output-dir", str(workspace), "--overwrite"]
+    print(f"posing: ns-process-data {' '.join(command[3:])}", flush=True)
+    start = time.time()
+    subprocess.run(command, check=True)
+    return time.time() - start
+
+
+def measure(name: str, folder: Path, workspace: Path, seconds: float) -> dict:
+    metadata = json.loads((folder / "truth" / "scene.json").read_text(encoding="utf-8"))
+    truth = pycolmap.Reconstruction(str(folder / "truth" / "sparse" / "0"))
+    model = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
+    sizes = [max(image["width"], image["height"]) for image in metadata["images"]]
+    errors = pose_errors(model, truth, metadata["building_width"])
+    return {"set": name, "generator": SETS[name] + GENERATOR_FLAGS, "long_side_px": [min(sizes), max(sizes)],
+            "seconds": round(seconds, 1), **errors.summary()}
+
+
+def table(rows: list, info: dict) -> str:
+    lines = [f"{info['date']}, {info['machine']['cpu']} ({info['machine']['cores']} cores, shared: load average "
+             f"{info['machine']['load_average'][0]:.1f} at the start), pycolmap {pycolmap.__version__}. "
+             "Accurate: rotation < 1 degree and centre < 1% of the width after a similarity alignment.", "",
+             "| set | photos | long side px | posed | accurate | accurate % | rotation median / max deg "
+             "| centre median / max % width | time s |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        rotation = f"{row['rotation_median_deg']:.2f} / {row['rotation_max_deg']:.2f}" if row["posed"] else "-"
+        center = f"{100 * row['center_median_width']:.2f} / {100 * row['center_max_width']:.2f}" if row["posed"] else "-"
+        lines.append(f"| {row['set']} | {row['photos']} | {row['long_side_px'][0]}-{row['long_side_px'][1]} | {row['posed']} "
+                     f"| {row['accurate']} | {100 * row['accurate_fraction']:.0f} | {rotation} | {center} | {row['seconds']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=sorted(SETS, key=list(SETS).index))
+    parser.add_argument("--cache", type=Path, default=Path("/tmp/cpast_sfm_sets"), help="where the sets are generated once")
+    parser.add_argument("--workspaces", type=Path, default=Path("/tmp/cpast_sfm_workspaces"), help="the posed workspaces")
+    args = parser.parse_args()
+    info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine(),
+            "command": "python benchmarks/sfm.py " + " ".join(sys.argv[1:])}
+    rows = []
+    for name in args.sets:
+        folder = photo_set(args.cache, name)
+        seconds = pose_set(folder, args.workspaces / name)
+        rows.append(measure(name, folder, args.workspaces / name, seconds))
+        print(table(rows, info), flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "sfm.json").write_text(json.dumps({**info, "rows": rows}, indent=1), encoding="utf-8")
+    (RESULTS / "sfm.md").write_text(f"`{info['command']}`\n\n" + table(rows, info), encoding="utf-8")
+    print(f"wrote {RESULTS / 'sfm.md'} and sfm.json")
+
+
+if __name__ == "__main__":
+    main()
