@@ -15,9 +15,13 @@ masks. Written workspace:
     scene.json                          metadata: world transform, building width, evaluation box, photo styles
 
 Everything is in one random similarity-transformed "world" frame, like a
-real SfM result. Usage:
+real SfM result. `--layout heritage-recon` writes the scene as NeuralRecon-W's
+Heritage-Recon scenes are distributed instead (synthetic/heritage_recon.py: tsv
+split, config.yaml, semantic maps, a georeferenced LiDAR-like point cloud).
+Usage:
 
     python examples/make_synthetic_scene.py --output examples/theater --scene theater --seed 0
+    python examples/make_synthetic_scene.py --output /tmp/theater_hr --layout heritage-recon --gray-fraction 0
 
 A photo set for ns-process-data (SfM), like a folder of archival scans (docs/sfm.md):
 
@@ -43,6 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic.buildings import BUILDINGS  # noqa: E402
 from synthetic.colmap_writer import (  # noqa: E402
     WorldTransform, copy_model, write_fused_ply, write_fused_vis, write_photo, write_sparse_model)
+from synthetic.heritage_recon import write_heritage_recon  # noqa: E402
 from synthetic.observations import dense_cloud, sparse_cloud  # noqa: E402
 from synthetic.occluders import place_occluder  # noqa: E402
 from synthetic.render import develop, render_view, sample_lighting, sample_style  # noqa: E402
@@ -73,7 +78,12 @@ def parse_args(argv=None):
                         help="weathered stone, signs and window frames, developed as film scans (for SfM)")
     parser.add_argument("--photos-only", action="store_true",
                         help="OUTPUT/photos (photos, masks/) and OUTPUT/truth (sparse/0, gt_mesh.ply, scene.json), no dense points")
-    return parser.parse_args(argv)
+    parser.add_argument("--layout", choices=["colmap", "heritage-recon"], default="colmap",
+                        help="a COLMAP workspace, or a scene folder as NeuralRecon-W's Heritage-Recon ships them")
+    args = parser.parse_args(argv)
+    if args.photos_only and args.layout != "colmap":
+        parser.error("--photos-only writes a folder of photos with the truth apart; it has no --layout")
+    return args
 
 
 def choose_occluded_views(rng, views, fraction):
@@ -282,9 +292,13 @@ def main(argv=None):
         write_dense_points(output, rng_dense, args, views, building, occluders, photos, width_m, bounds, world)
     print(f"wrote {len(sparse.points)} sparse points{'' if args.photos_only else ' and the dense points'} at {time.time() - start:.1f}s")
 
-    ground_truth_mesh(building, world).export(truth / "gt_mesh.ply")
+    gt_mesh = ground_truth_mesh(building, world)
+    gt_mesh.export(truth / "gt_mesh.ply")
     metadata = scene_metadata(args, building, world, views, names, styles, masks, lightings, occluders,
                               signature_fractions)
+    if args.layout == "heritage-recon":
+        metadata["heritage_recon_left_out"] = write_heritage_recon(output, args.scene, args.seed, building, world, views,
+                                                                   names, occluders, masks, gt_mesh)
     (truth / "scene.json").write_text(json.dumps(metadata, indent=1, ensure_ascii=False), encoding="utf-8")
     print(f"done in {time.time() - start:.1f}s: {output}")
 

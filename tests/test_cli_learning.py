@@ -19,6 +19,8 @@ import trimesh
 from box_scene import BOX_HI, BOX_LO, FACE_NORMALS, face_chromaticity, make_box_scene
 from cpast_studio.evaluation.mesh_metrics import SurfaceIndex, chromaticity, sample_surface
 
+pytestmark = pytest.mark.slow  # trains ns-train end to end: not in the fast subset (docs/dependencies.md)
+
 STEPS = 150
 SHRUNK = (  # cpast-fast's losses and model, smaller: about 0.1 s a step on 2 cores
     "--pipeline.datamanager.train-num-rays-per-batch", 256, "--pipeline.model.num-samples", 16,

@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 
 from cpast_dataparser.process_data.photos import Photo
-from cpast_dataparser.pycolmap_import import pycolmap
 from cpast_studio.data.image_io import read_image, read_mask, write_image
 from cpast_studio.utils.errors import CpastUserError
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 CLAHE_TILES = 8
 """Tiles along each side of a photo for CLAHE (OpenCV's default): local enough for a facade in

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Dict, List
 
 from cpast_dataparser.process_data.pair_agreement import image_agreement, verified_pairs
-from cpast_dataparser.pycolmap_import import pycolmap
 from cpast_studio.utils.errors import CpastUserError
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 MIN_REGISTERED_PHOTOS = 2
 """Fewer posed photos is no model; more would discard the small models archival sets can give."""

@@ -9,7 +9,7 @@ from typing import Dict
 
 import numpy as np
 
-from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 AGREEMENT_ERROR_PX = 4.0
 """A verified match agrees with the model when its Sampson error under the model's two cameras

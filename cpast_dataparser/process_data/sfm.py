@@ -10,7 +10,7 @@ from typing import List
 
 from cpast_dataparser.process_data import features, mapping
 from cpast_dataparser.process_data.photos import Photo
-from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 CAMERA_MODES = {"per-image": pycolmap.CameraMode.PER_IMAGE, "per-folder": pycolmap.CameraMode.PER_FOLDER, "single": pycolmap.CameraMode.SINGLE}
 CLAHE_CLIP_LIMIT = 2.0

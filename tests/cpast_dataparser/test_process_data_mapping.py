@@ -11,7 +11,7 @@ import pytest
 
 from cpast_dataparser.process_data.mapping import drop_disagreeing_photos
 from cpast_dataparser.process_data.pair_agreement import image_agreement
-from cpast_dataparser.pycolmap_import import pycolmap
+from cpast_studio.utils.pycolmap_import import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples"))
 from synthetic.pose_errors import pose_errors  # noqa: E402

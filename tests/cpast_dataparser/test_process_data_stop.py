@@ -8,6 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # runs ns-process-data and stops it: not in the fast subset (docs/dependencies.md)
+
 REPO = Path(__file__).resolve().parents[2]
 DEMO_IMAGES = REPO / "examples" / "theater" / "images"
 
