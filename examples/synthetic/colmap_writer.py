@@ -119,12 +119,21 @@ def write_fused_ply(path, points, normals, colors):
         file.write(vertex.tobytes())
 
 
-def write_fused_vis(path, view_lists):
-    """COLMAP's fused.ply.vis: uint64 count, then per point uint32 n and n uint32 image positions."""
-    chunks = [np.array([len(view_lists)], dtype="<u8").tobytes()]
-    for indices in view_lists:
-        chunks.append(np.concatenate([[len(indices)], indices]).astype("<u4").tobytes())
-    Path(path).write_bytes(b"".join(chunks))
+def write_fused_vis(path, view_lists, chunk_points=1_000_000):
+    """COLMAP's fused.ply.vis: uint64 count, then per point uint32 n and n uint32 image positions.
+
+    `view_lists`: one index array per point, or an int array [num_points, k] (k images each),
+    which is written in chunks without a Python loop over the points (millions of them)."""
+    with open(path, "wb") as file:
+        file.write(np.array([len(view_lists)], dtype="<u8").tobytes())
+        if isinstance(view_lists, np.ndarray) and view_lists.ndim == 2:
+            for start in range(0, len(view_lists), chunk_points):
+                chunk = view_lists[start : start + chunk_points]  # [n, k]
+                counts = np.full((len(chunk), 1), chunk.shape[1])
+                file.write(np.concatenate([counts, chunk], axis=1).astype("<u4").tobytes())
+            return
+        for indices in view_lists:
+            file.write(np.concatenate([[len(indices)], indices]).astype("<u4").tobytes())
 
 
 def write_photo(path, photo, file_format, jpeg_quality=90):
