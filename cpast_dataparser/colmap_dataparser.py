@@ -28,7 +28,7 @@ from cpast_dataparser import colmap_model, dataset_files, image_selection
 from cpast_dataparser.fused_points import read_fused_ply, read_visibility
 from cpast_dataparser.gray_detection import DETECTION_MAX_SIZE, is_gray_image
 from cpast_dataparser.normalization import Normalization, camera_to_worlds_from_cam_from_worlds, compute_normalization
-from cpast_dataparser.point_visibility import ObservedPoints, positions_by_image_id, positions_by_name
+from cpast_dataparser.point_visibility import ObservedPoints, lists_from_observations, positions_by_image_id, positions_by_name
 from cpast_studio.cameras.cameras import Cameras
 from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
 from cpast_studio.data.dataparsers.base_dataparser import DataParser, DataparserOutputs, MetadataKey, Split
@@ -151,9 +151,8 @@ class ColmapDataParser(DataParser):
         dense_names = colmap_model.read_registered_image_names(self._dense_model_folder(model))
         points = read_fused_ply(ply_path)
         visibility = read_visibility(vis_path, len(points.positions), len(dense_names))
-        image_positions = positions_by_name(dense_names, names)[visibility.image_indices]  # [num_observations]
-        positions = normalization.points_to_normalized(points.positions)  # [num_points, 3]
-        return ObservedPoints(positions, points.colors, visibility.points, image_positions, len(names))
+        positions = normalization.points_to_normalized(points.positions).astype(np.float32)  # [num_points, 3]
+        return ObservedPoints(positions, points.colors, visibility.offsets, visibility.point_indices, positions_by_name(names, dense_names))
 
     def _dense_model_folder(self, model: colmap_model.SparseModel) -> Path:
         data = Path(self.config.data)
@@ -198,8 +197,9 @@ def _find_masks(masks_folder: Path, model: colmap_model.SparseModel) -> List[Opt
 def _sparse_points(model: colmap_model.SparseModel, normalization: Normalization) -> ObservedPoints:
     """points3D in the normalized frame, with their track observations mapped to image positions."""
     image_positions = positions_by_image_id(model.observation_image_ids, [image.image_id for image in model.images])
-    positions = normalization.points_to_normalized(model.point_positions)  # [num_points, 3]
-    return ObservedPoints(positions, model.point_colors, model.observation_points, image_positions, len(model.images))
+    offsets, point_indices = lists_from_observations(model.observation_points, image_positions, len(model.images))
+    positions = normalization.points_to_normalized(model.point_positions).astype(np.float32)  # [num_points, 3]
+    return ObservedPoints(positions, model.point_colors, offsets, point_indices, np.arange(len(model.images)))
 
 
 def _cameras(model: colmap_model.SparseModel, camera_to_worlds: np.ndarray, max_image_size: int) -> Cameras:

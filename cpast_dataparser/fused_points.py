@@ -11,6 +11,7 @@ registered images in image_id order.
 
 from __future__ import annotations
 
+import array
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Tuple
@@ -26,6 +27,7 @@ PLY_TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }  # fmt: skip
 PLY_FORMATS = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": "ascii"}
+VIS_CHUNK_WORDS = 1 << 22  # 16 MiB of fused.ply.vis read at a time (the chunk's work arrays: ~10x that)
 COLOR_PROPERTIES = (("red", "green", "blue"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 
 
@@ -44,11 +46,12 @@ class DensePoints:
 
 @dataclass
 class PointVisibility:
-    """Flattened fused.ply.vis: observation k is point `points[k]` seen by `image_indices[k]`."""
+    """fused.ply.vis by image (CSR): image k of the dense model sees
+    `point_indices[offsets[k]:offsets[k + 1]]`, in increasing order, each point once."""
 
     num_points: int
-    points: np.ndarray  # [num_observations], int64
-    image_indices: np.ndarray  # [num_observations], int64: dense model image position
+    offsets: np.ndarray  # [num_images + 1], int64
+    point_indices: np.ndarray  # [num_observations], int32
 
 
 def read_fused_ply(path: Path) -> DensePoints:
@@ -74,47 +77,94 @@ def read_fused_ply(path: Path) -> DensePoints:
     return DensePoints(positions, colors)
 
 
-def read_visibility(path: Path, num_points: int, num_images: int) -> PointVisibility:
-    """Parse fused.ply.vis, checking it against the PLY's point count and the dense model's
-    number of registered images."""
-    data = _read_bytes(path)
-    if len(data) < 8 or (len(data) - 8) % 4 != 0:
-        raise CpastUserError(f"{path}: truncated or malformed .vis file ({len(data)} bytes).")
-    stored_points = int(np.frombuffer(data, dtype="<u8", count=1)[0])
+def read_visibility(path: Path, num_points: int, num_images: int, chunk_words: int = VIS_CHUNK_WORDS) -> PointVisibility:
+    """Parse fused.ply.vis into per-image point lists, checking it against the PLY's point count
+    and the dense model's number of registered images. The file is streamed, `chunk_words`
+    words at a time, three times (the counts, the images' totals, the lists): memory holds the
+    lists (4 bytes an observation) and one chunk, never the whole file."""
+    size = path.stat().st_size if path.is_file() else None
+    if size is None:
+        raise CpastUserError(f"{path}: file not found.")
+    if size < 8 or (size - 8) % 4 != 0:
+        raise CpastUserError(f"{path}: truncated or malformed .vis file ({size} bytes).")
+    stored_points = int(np.fromfile(path, dtype="<u8", count=1)[0])
     if stored_points != num_points:
         raise CpastUserError(f"{path}: lists {stored_points} points but the PLY file has {num_points}.")
-    words = np.frombuffer(data, dtype="<u4", offset=8)  # [num_words]: counts and indices
-    count_positions = _count_positions(words, stored_points, path)  # [num_points]
-    counts = words[count_positions].astype(np.int64)  # [num_points]
-    is_index = np.ones(len(words), dtype=bool)
-    is_index[count_positions] = False
-    image_indices = words[is_index].astype(np.int64)  # [num_observations]
-    if image_indices.size and int(image_indices.max()) >= num_images:
-        raise CpastUserError(
-            f"{path}: image index {int(image_indices.max())} out of range: the dense model has "
-            f"{num_images} registered images."
-        )
-    points = np.repeat(np.arange(stored_points, dtype=np.int64), counts)
-    return PointVisibility(stored_points, points, image_indices)
+    if num_points >= 2**31:
+        raise CpastUserError(f"{path}: {num_points} points; at most 2^31 - 1 are supported.")
+    counts = _point_counts(path, stored_points, (size - 8) // 4, chunk_words)  # [num_points]
+    per_image = np.zeros(num_images, dtype=np.int64)
+    for _, images in _observation_chunks(path, counts, chunk_words):
+        if images.size and int(images.max()) >= num_images:
+            raise CpastUserError(
+                f"{path}: image index {int(images.max())} out of range: the dense model has {num_images} registered images."
+            )
+        per_image += np.bincount(images, minlength=num_images)
+    offsets = np.concatenate([[0], np.cumsum(per_image)]).astype(np.int64)
+    point_indices = np.empty(int(offsets[-1]), dtype=np.int32)
+    cursor = offsets[:-1].copy()  # [num_images]: next free slot of each image's list
+    for points, images in _observation_chunks(path, counts, chunk_words):
+        # by image, points still increasing (radix sort for 16-bit image indices)
+        order = np.argsort(images.astype(np.uint16) if num_images <= 2**16 else images, kind="stable")
+        chunk_per_image = np.bincount(images, minlength=num_images)
+        first_in_chunk = np.cumsum(chunk_per_image) - chunk_per_image  # [num_images]
+        sorted_images = images[order]
+        slots = cursor[sorted_images] + np.arange(len(order)) - first_in_chunk[sorted_images]
+        point_indices[slots] = points[order]
+        cursor += chunk_per_image
+    offsets, point_indices = unique_within_lists(offsets, point_indices)
+    return PointVisibility(stored_points, offsets, point_indices)
 
 
-def _count_positions(words: np.ndarray, num_points: int, path: Path) -> np.ndarray:
-    """Word index of each point's count. Each count says where the next one is, so this is a
-    walk; it runs over a memoryview (plain Python ints), ~0.1 s per million points."""
-    view = memoryview(np.ascontiguousarray(words)).cast("B").cast("I")
-    num_words = len(view)
-    positions = [0] * num_points
-    position = 0
-    try:
-        for point in range(num_points):
-            positions[point] = position
-            position += view[position] + 1
-    except IndexError:
-        raise CpastUserError(f"{path}: truncated .vis file (ends inside point {point} of {num_points}).") from None
+def unique_within_lists(offsets: np.ndarray, point_indices: np.ndarray):
+    """CSR lists sorted within each list, with repeated entries dropped (a point listed twice for
+    one image); the same arrays when there is none."""
+    repeated = np.zeros(len(point_indices), dtype=bool)
+    repeated[1:] = point_indices[1:] == point_indices[:-1]
+    repeated[offsets[:-1][offsets[:-1] < len(point_indices)]] = False  # a list's first entry is never a repeat
+    if not repeated.any():
+        return offsets, point_indices
+    list_of_entry = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    kept_per_list = np.bincount(list_of_entry[~repeated], minlength=len(offsets) - 1)
+    return np.concatenate([[0], np.cumsum(kept_per_list)]).astype(np.int64), point_indices[~repeated]
+
+
+def _point_counts(path: Path, num_points: int, num_words: int, chunk_words: int) -> np.ndarray:
+    """[num_points] uint32: each point's count of images. Each count says where the next one is,
+    so this is a walk; it runs chunk by chunk over memoryviews (plain Python ints), ~0.1 s per
+    million points."""
+    counts = array.array("I", bytes(4 * num_points))
+    position, point = 0, 0  # word index (after the header) of the next count
+    with open(path, "rb") as file:
+        for chunk_start in range(0, num_words, chunk_words):
+            file.seek(8 + 4 * chunk_start)
+            view = memoryview(file.read(4 * chunk_words)).cast("I")
+            chunk_end = chunk_start + len(view)
+            while position < chunk_end and point < num_points:
+                count = view[position - chunk_start]
+                counts[point] = count
+                position += count + 1
+                point += 1
+    if point < num_points or position > num_words:
+        raise CpastUserError(f"{path}: truncated .vis file (ends inside point {min(point, num_points - 1)} of {num_points}).")
     if position != num_words:
-        problem = "truncated" if position > num_words else f"{num_words - position} extra words at the end"
-        raise CpastUserError(f"{path}: malformed .vis file ({problem}).")
-    return np.array(positions, dtype=np.int64)
+        raise CpastUserError(f"{path}: malformed .vis file ({num_words - position} extra words at the end).")
+    return np.frombuffer(counts, dtype=np.uint32)
+
+
+def _observation_chunks(path: Path, counts: np.ndarray, chunk_words: int):
+    """(point indices int32 [k], image indices uint32 [k]) of about chunk_words words at a time,
+    whole points each."""
+    list_ends = np.cumsum(counts.astype(np.int64) + 1)  # [num_points]: word after each point's list
+    first = 0
+    while first < len(counts):
+        word_start = int(list_ends[first - 1]) if first else 0
+        last = max(int(np.searchsorted(list_ends, word_start + chunk_words, side="right")), first + 1)
+        words = np.fromfile(path, dtype="<u4", count=int(list_ends[last - 1]) - word_start, offset=8 + 4 * word_start)
+        is_count = np.zeros(len(words), dtype=bool)
+        is_count[list_ends[first:last] - counts[first:last] - 1 - word_start] = True
+        yield np.repeat(np.arange(first, last, dtype=np.int32), counts[first:last]), words[~is_count]
+        first = last
 
 
 def _parse_ply_header(header: str, path: Path):

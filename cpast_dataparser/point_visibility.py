@@ -1,4 +1,4 @@
-"""Per-image visible points (CSR) from flat observation lists, for any subset of the images."""
+"""Per-image visible points (CSR over all images of a scene), and any subset's VisiblePointCloud."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import Dict, Sequence
 import numpy as np
 import torch
 
+from cpast_dataparser.fused_points import unique_within_lists
 from cpast_studio.data.point_cloud import VisiblePointCloud
 
 
@@ -28,41 +29,43 @@ def positions_by_image_id(observation_image_ids: np.ndarray, model_image_ids: Se
     return np.where(ids[positions] == observation_image_ids, positions, -1)
 
 
+def lists_from_observations(observation_points: np.ndarray, observation_lists: np.ndarray, num_lists: int):
+    """(offsets int64 [num_lists + 1], point indices int32 [k]) of flat (point, list) observations;
+    list -1 drops an observation. Each list sorted, each point once."""
+    keep = observation_lists >= 0
+    points, lists = observation_points[keep], observation_lists[keep]
+    order = np.lexsort((points, lists))
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(lists, minlength=num_lists))]).astype(np.int64)
+    return unique_within_lists(offsets, points[order].astype(np.int32))
+
+
 @dataclass
 class ObservedPoints:
-    """Points with flat observations over ALL images; `for_images` makes a split's CSR."""
+    """Points and the lists of the points each image sees (CSR): the scene's image i sees
+    `point_indices[offsets[t]:offsets[t + 1]]` with t = list_of_image[i] (-1: no list, sees none)."""
 
-    positions: np.ndarray  # [num_points, 3], normalized frame
+    positions: np.ndarray  # [num_points, 3], float32, normalized frame
     colors: np.ndarray  # [num_points, 3], uint8
-    observation_points: np.ndarray  # [num_observations]: point index
-    observation_images: np.ndarray  # [num_observations]: position among all images, -1 = none
-    num_all_images: int
+    offsets: np.ndarray  # [num_lists + 1], int64
+    point_indices: np.ndarray  # [num_observations], int32, increasing within each list
+    list_of_image: np.ndarray  # [num_all_images], int64
 
     def for_images(self, selected: np.ndarray) -> VisiblePointCloud:
-        return visible_point_cloud(
-            self.positions, self.colors, self.observation_points, self.observation_images, self.num_all_images, selected
+        """The selected images' lists, in the order of `selected`; no copy where they are
+        consecutive in the table already (a split of all images)."""
+        lists = self.list_of_image[np.asarray(selected, dtype=np.int64)]
+        starts = np.where(lists >= 0, self.offsets[np.maximum(lists, 0)], 0)  # [num_selected]
+        ends = np.where(lists >= 0, self.offsets[np.maximum(lists, 0) + 1], 0)
+        counts = ends - starts
+        nonempty = counts > 0
+        first, last = starts[nonempty], ends[nonempty]
+        if len(first) and np.array_equal(first[1:], last[:-1]):
+            point_indices = self.point_indices[first[0] : last[-1]]
+        else:
+            point_indices = np.concatenate([self.point_indices[a:b] for a, b in zip(first, last)] + [np.zeros(0, np.int32)])
+        return VisiblePointCloud(
+            positions=torch.as_tensor(self.positions),
+            colors=torch.as_tensor(self.colors),
+            offsets=torch.as_tensor(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)),
+            point_indices=torch.as_tensor(point_indices),
         )
-
-
-def visible_point_cloud(
-    positions: np.ndarray,  # [num_points, 3], normalized frame
-    colors: np.ndarray,  # [num_points, 3], uint8
-    observation_points: np.ndarray,  # [num_observations]: point index
-    observation_images: np.ndarray,  # [num_observations]: position among all images, -1 = none
-    num_all_images: int,
-    selected: np.ndarray,  # [num_selected]: positions of the split's images, in output order
-) -> VisiblePointCloud:
-    """Points seen by each selected image, each point once per image, sorted by point index."""
-    output_position = np.full(num_all_images + 1, -1, dtype=np.int64)  # last slot: "no image"
-    output_position[selected] = np.arange(len(selected))
-    image_of_observation = output_position[observation_images]  # -1 maps to the "no image" slot
-    keep = image_of_observation >= 0
-    num_points = max(len(positions), 1)
-    keys = np.unique(image_of_observation[keep] * num_points + observation_points[keep])  # sorted by image, point
-    counts = np.bincount(keys // num_points, minlength=len(selected))
-    return VisiblePointCloud(
-        positions=torch.as_tensor(np.asarray(positions, dtype=np.float32)),
-        colors=torch.as_tensor(np.asarray(colors, dtype=np.uint8)),
-        offsets=torch.as_tensor(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)),
-        point_indices=torch.as_tensor(keys % num_points),
-    )

@@ -18,14 +18,14 @@ class VisiblePointCloud:
     positions: Tensor  # [num_points, 3], float32, normalized scene frame
     colors: Tensor  # [num_points, 3], uint8
     offsets: Tensor  # [num_images + 1], long
-    point_indices: Tensor  # [num_observations], long
+    point_indices: Tensor  # [num_observations], int32 (a point index; 4 bytes for millions of observations)
 
     @staticmethod
     def from_lists(positions: np.ndarray, colors: np.ndarray, visible_per_image: Sequence[np.ndarray]) -> "VisiblePointCloud":
         """Build from one index array per image."""
         counts = np.array([len(indices) for indices in visible_per_image], dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(counts)])
-        flat = np.concatenate([np.asarray(i, dtype=np.int64) for i in visible_per_image]) if len(visible_per_image) else np.zeros(0, np.int64)
+        flat = np.concatenate([np.asarray(i, dtype=np.int32) for i in visible_per_image]) if len(visible_per_image) else np.zeros(0, np.int32)
         return VisiblePointCloud(
             positions=torch.as_tensor(np.asarray(positions, dtype=np.float32)),
             colors=torch.as_tensor(np.asarray(colors, dtype=np.uint8)),

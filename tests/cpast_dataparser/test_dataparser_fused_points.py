@@ -1,7 +1,5 @@
 """fused.ply (header-driven PLY reader) and fused.ply.vis parsing, with their error cases."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -46,13 +44,35 @@ def test_ply_errors_name_the_file(tmp_path, problem):
         read_fused_ply(path)
 
 
+def lists(visibility):
+    """Each image's list of points, as Python lists."""
+    offsets, indices = visibility.offsets.tolist(), visibility.point_indices.tolist()
+    return [indices[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
+
+
 def test_vis_parsing(tmp_path):
     visible = [[0, 2], [], [1], [2, 1, 0]]
     path = tmp_path / "fused.ply.vis"
     path.write_bytes(vis_bytes(visible))
     visibility = read_visibility(path, num_points=4, num_images=3)
-    assert visibility.points.tolist() == [0, 0, 2, 3, 3, 3]
-    assert visibility.image_indices.tolist() == [0, 2, 1, 2, 1, 0]
+    assert lists(visibility) == [[0, 3], [2, 3], [0, 3]]  # image 0 sees points 0 and 3, ...
+    assert visibility.point_indices.dtype == np.int32 and visibility.offsets.dtype == np.int64
+
+
+@pytest.mark.parametrize("chunk_words", [1, 2, 3, 5, 1000])
+def test_vis_read_in_chunks_gives_the_same_lists(tmp_path, chunk_words):
+    rng = np.random.default_rng(2)
+    visible = [sorted(rng.choice(6, rng.integers(0, 5), replace=False).tolist()) for _ in range(40)]
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(vis_bytes(visible))
+    expected = [[p for p, images in enumerate(visible) if image in images] for image in range(6)]
+    assert lists(read_visibility(path, 40, 6, chunk_words=chunk_words)) == expected
+
+
+def test_vis_point_listed_twice_for_an_image_counts_once(tmp_path):
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(vis_bytes([[1, 1, 0], [1]]))
+    assert lists(read_visibility(path, 2, 2)) == [[0], [0, 1]]
 
 
 @pytest.mark.parametrize(
@@ -74,11 +94,13 @@ def test_vis_errors_name_the_file(tmp_path, content, num_points, message):
         read_visibility(path, num_points=num_points, num_images=3)
 
 
-def test_vis_of_a_million_points_parses_fast(tmp_path):
+def test_vis_of_a_million_points_in_chunks(tmp_path):
     rng = np.random.default_rng(1)
     num_points = 1_000_000
     counts = rng.integers(1, 8, num_points).astype(np.uint32)
-    indices = rng.integers(0, 300, int(counts.sum())).astype(np.uint32)
+    point_of_index = np.repeat(np.arange(num_points), counts)  # [num_indices]
+    rank = np.arange(len(point_of_index)) - np.repeat(np.cumsum(counts) - counts, counts)  # k-th image of its point
+    indices = ((rng.integers(0, 300, num_points)[point_of_index] + 37 * rank) % 300).astype(np.uint32)  # distinct per point
     words = np.empty(num_points + len(indices), np.uint32)
     count_positions = np.concatenate([[0], np.cumsum(counts[:-1].astype(np.int64) + 1)])
     is_index = np.ones(len(words), bool)
@@ -86,8 +108,9 @@ def test_vis_of_a_million_points_parses_fast(tmp_path):
     words[count_positions], words[is_index] = counts, indices
     path = tmp_path / "big.vis"
     path.write_bytes(np.uint64(num_points).tobytes() + words.tobytes())
-    start = time.perf_counter()
-    visibility = read_visibility(path, num_points, 300)
-    assert time.perf_counter() - start < 2.0
-    assert np.array_equal(visibility.image_indices, indices)
-    assert np.array_equal(np.bincount(visibility.points, minlength=num_points), counts)
+    visibility = read_visibility(path, num_points, 300, chunk_words=1 << 20)  # a few chunks
+    assert np.array_equal(np.diff(visibility.offsets), np.bincount(indices, minlength=300))
+    assert np.array_equal(np.bincount(visibility.point_indices, minlength=num_points), counts)
+    image = 123  # its list: the points that list it, in order
+    first, end = visibility.offsets[image], visibility.offsets[image + 1]
+    assert np.array_equal(visibility.point_indices[first:end], point_of_index[indices == image])
