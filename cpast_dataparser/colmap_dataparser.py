@@ -16,7 +16,9 @@ apply_exif_orientation=False)`, resizes it to the camera's size and undistorts i
 
 from __future__ import annotations
 
+import os
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional
@@ -25,16 +27,18 @@ import numpy as np
 import torch
 
 from cpast_dataparser import colmap_model, dataset_files, image_selection
-from cpast_dataparser.fused_points import read_fused_ply, read_visibility
+from cpast_dataparser.fused_points import PointVisibility, read_fused_ply, read_visibility
 from cpast_dataparser.gray_detection import DETECTION_MAX_SIZE, is_gray_image
 from cpast_dataparser.normalization import Normalization, camera_to_worlds_from_cam_from_worlds, compute_normalization
 from cpast_dataparser.point_visibility import ObservedPoints, lists_from_observations, positions_by_image_id, positions_by_name
 from cpast_studio.cameras.cameras import Cameras
 from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
 from cpast_studio.data.dataparsers.base_dataparser import DataParser, DataparserOutputs, MetadataKey, Split
+from cpast_studio.data import load_cache
 from cpast_studio.data.image_io import read_image, read_mask
 from cpast_studio.data.scene_box import SceneBox
 from cpast_studio.utils.errors import CpastUserError
+from cpast_studio.utils.progress import progress_bar
 
 
 @dataclass
@@ -129,13 +133,25 @@ class ColmapDataParser(DataParser):
         )
 
     def _gray_flags(self, names: List[str], image_filenames: List[Path], mask_filenames: List[Optional[Path]]) -> np.ndarray:
-        """Detected once per image on a small decode (masked-out pixels do not count), then the
-        user's overrides."""
-        detected = []
-        for image_path, mask_path in zip(image_filenames, mask_filenames):
-            image = read_image(image_path, apply_exif_orientation=False, max_size=DETECTION_MAX_SIZE)
+        """Detected once per image on a small decode (masked-out pixels do not count), in
+        parallel and kept in the load cache, then the user's overrides."""
+        cache_path = load_cache.cache_folder(self.config.data) / "gray_flags.json"
+        cached = load_cache.read_json(cache_path) if self.config.cache else {}
+        keys = [load_cache.cache_key(load_cache.file_stamp(image), load_cache.file_stamp(mask), DETECTION_MAX_SIZE)
+                for image, mask in zip(image_filenames, mask_filenames)]
+
+        def detect(index: int) -> bool:
+            if keys[index] in cached:
+                return bool(cached[keys[index]])
+            image = read_image(image_filenames[index], apply_exif_orientation=False, max_size=DETECTION_MAX_SIZE)
+            mask_path = mask_filenames[index]
             keep = read_mask(mask_path) if mask_path is not None and image.ndim == 3 else None
-            detected.append(is_gray_image(image, keep))
+            return is_gray_image(image, keep)
+
+        with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
+            detected = list(progress_bar(pool.map(detect, range(len(names))), "Detecting gray photos", total=len(names), unit="photo"))
+        if self.config.cache and any(key not in cached for key in keys):
+            load_cache.write_json(cache_path, dict(zip(keys, detected)))
         flags = image_selection.gray_flags_with_overrides(
             detected, names, self.config.gray_image_names, self.config.color_image_names, str(self.config.data)
         )
@@ -150,9 +166,24 @@ class ColmapDataParser(DataParser):
         vis_path = data / self.config.dense_visibility_path if self.config.dense_visibility_path else Path(f"{ply_path}.vis")
         dense_names = colmap_model.read_registered_image_names(self._dense_model_folder(model))
         points = read_fused_ply(ply_path)
-        visibility = read_visibility(vis_path, len(points.positions), len(dense_names))
+        visibility = self._visibility(vis_path, len(points.positions), dense_names)
         positions = normalization.points_to_normalized(points.positions).astype(np.float32)  # [num_points, 3]
         return ObservedPoints(positions, points.colors, visibility.offsets, visibility.point_indices, positions_by_name(names, dense_names))
+
+    def _visibility(self, vis_path: Path, num_points: int, dense_names: List[str]) -> PointVisibility:
+        """read_visibility, or its lists from the load cache when the file and the dense model's
+        images are the same."""
+        if not self.config.cache or not vis_path.is_file():
+            return read_visibility(vis_path, num_points, len(dense_names))
+        key = load_cache.cache_key(load_cache.file_stamp(vis_path), num_points, dense_names)
+        folder = load_cache.cache_folder(self.config.data)
+        offsets, point_indices = (load_cache.read_array(folder / f"vis_{key}_{part}.npy") for part in ("offsets", "points"))
+        if offsets is not None and point_indices is not None and len(offsets) == len(dense_names) + 1 and offsets[-1] == len(point_indices):
+            return PointVisibility(num_points, offsets, point_indices)
+        visibility = read_visibility(vis_path, num_points, len(dense_names))
+        load_cache.write_array(folder / f"vis_{key}_offsets.npy", visibility.offsets)
+        load_cache.write_array(folder / f"vis_{key}_points.npy", visibility.point_indices)
+        return visibility
 
     def _dense_model_folder(self, model: colmap_model.SparseModel) -> Path:
         data = Path(self.config.data)

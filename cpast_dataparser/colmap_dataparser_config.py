@@ -50,6 +50,8 @@ class ColmapDataParserConfig(DataParserConfig):
     """Share of the sparse points the sphere must reach before the margin (far outliers, past Tukey's fence, left out): 0.95 cut the generated chapel's spire (docs/cpast_fast_defaults.md)."""
     scene_radius_margin: float = 1.1
     """Factor on that radius: 10% room for the surfaces beyond the sampled points (roofs, edges seen by few images)."""
+    cache: bool = True
+    """Keep the gray flags and the dense points' per-image lists in <data>/cpast_cache/, so the next run on this workspace reads them back (a changed file is read again)."""
     orient_up: bool = True
     """Rotate the scene so that the cameras' average up direction is +z, so meshes stand upright in viewers."""
 

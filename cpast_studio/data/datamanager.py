@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from cpast_studio.cameras.rays import RayBundle
+from cpast_studio.data import load_cache
 from cpast_studio.data.batch import BatchKey
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.datamanager_config import VanillaDataManagerConfig
@@ -32,7 +33,8 @@ class VanillaDataManager:
         self.train_dataparser_outputs = self.dataparser.get_dataparser_outputs("train")
         # Images are undistorted when loaded, so rays use the pinhole model.
         self.train_cameras = self.train_dataparser_outputs.cameras.without_distortion()
-        self.train_images = load_split_images(self.train_dataparser_outputs, "Loading train images")
+        cache = load_cache.cache_folder(config.dataparser.data) if config.cache_photos else None
+        self.train_images = load_split_images(self.train_dataparser_outputs, "Loading train photos", cache)
         self.train_pixels = PixelTable.from_images(self.train_images, self.train_dataparser_outputs.image_filenames)
         self.train_is_gray = self._gray_flags(self.train_dataparser_outputs)
         self.train_sampler = PixelSampler(self.train_pixels, config.train_num_rays_per_batch, self.train_is_gray, config.color_ray_share)
@@ -41,7 +43,7 @@ class VanillaDataManager:
         self.eval_cameras = self.eval_images = self.eval_pixels = None
         if self.eval_dataparser_outputs is not None:
             self.eval_cameras = self.eval_dataparser_outputs.cameras.without_distortion()
-            self.eval_images = load_split_images(self.eval_dataparser_outputs, "Loading eval images")
+            self.eval_images = load_split_images(self.eval_dataparser_outputs, "Loading eval photos", cache)
             self.eval_pixels = PixelTable.from_images(self.eval_images, self.eval_dataparser_outputs.image_filenames)
             self.eval_is_gray = self._gray_flags(self.eval_dataparser_outputs)
 
@@ -51,8 +53,8 @@ class VanillaDataManager:
         return torch.zeros(len(outputs.image_filenames), dtype=torch.bool) if flags is None else torch.as_tensor(flags)
 
     def _batch(self, pixels: PixelTable, cameras, is_gray: Tensor, indices: Tensor) -> Tuple[RayBundle, Dict[str, Tensor]]:
-        image_index = pixels.image_index[indices]
-        ray_bundle = cameras.rays_for_pixels(image_index, pixels.xy[indices])
+        image_index = pixels.image_index(indices)
+        ray_bundle = cameras.rays_for_pixels(image_index, pixels.xy(indices, image_index))
         batch = {
             BatchKey.IMAGE: pixels.rgb[indices].float() / 255.0,
             BatchKey.IS_GRAY: is_gray[image_index],

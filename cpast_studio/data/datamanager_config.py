@@ -21,3 +21,5 @@ class VanillaDataManagerConfig(InstantiateConfig):
     """Share of each training batch drawn from the color photos, when the dataparser flags the others gray (0: uniform over all pixels)."""
     eval_num_rays_per_batch: int = 1024
     """Rays per evaluation batch."""
+    cache_photos: bool = True
+    """Keep the resized, undistorted photos in <data>/cpast_cache/ so the next run on this workspace reads them back (a changed photo is loaded again)."""

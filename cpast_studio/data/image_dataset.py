@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional
@@ -11,12 +13,12 @@ import torch
 from torch import Tensor
 
 from cpast_studio.cameras.cameras import Cameras, undistort_image
+from cpast_studio.data import load_cache
 from cpast_studio.data.dataparsers.base_dataparser import DataparserOutputs, MetadataKey
 from cpast_studio.data.image_io import read_image, read_mask, resize_image
 from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.progress import progress_bar
-
 
 
 @dataclass
@@ -54,39 +56,72 @@ def load_image(
     return LoadedImage(rgb=rgb, valid=valid.astype(bool))
 
 
-def load_split_images(outputs: DataparserOutputs, description: str) -> List[LoadedImage]:
+def load_split_images(outputs: DataparserOutputs, description: str, cache: Optional[Path] = None) -> List[LoadedImage]:
+    """The split's photos, loaded in parallel (decoding, resizing and undistorting release the
+    GIL); with a cache folder, each photo is read back from it when its files and camera are
+    unchanged, and written there otherwise (load_cache.py)."""
     is_gray = outputs.metadata.get(MetadataKey.IS_GRAY)
     masks = outputs.mask_filenames or [None] * len(outputs.image_filenames)
-    images = []
-    for index in progress_bar(range(len(outputs.image_filenames)), description):
+
+    def load(index: int) -> LoadedImage:
         gray = bool(is_gray[index]) if is_gray is not None else False
-        images.append(load_image(outputs.image_filenames[index], masks[index], outputs.cameras, index, gray))
-    return images
+        if cache is None:
+            return load_image(outputs.image_filenames[index], masks[index], outputs.cameras, index, gray)
+        return _cached_image(cache, outputs.image_filenames[index], masks[index], outputs.cameras, index, gray)
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
+        loaded = pool.map(load, range(len(outputs.image_filenames)))
+        return list(progress_bar(loaded, f"{description} ({'cached, ' if cache else ''}resize, undistort)", total=len(outputs.image_filenames), unit="photo"))
+
+
+def _cached_image(cache: Path, image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool) -> LoadedImage:
+    camera = [int(cameras.width[index]), int(cameras.height[index]), cameras.intrinsics_matrix(index).tolist(),
+              cameras.distortion_params[index].tolist()]
+    path = cache / "photos" / f"{load_cache.cache_key(load_cache.file_stamp(image_path), load_cache.file_stamp(mask_path), camera, is_gray)}.npy"
+    stored = load_cache.read_array(path)  # uint8 [h, w, 4]: rgb, then 255 where valid
+    if stored is not None and stored.shape == (camera[1], camera[0], 4):
+        return LoadedImage(rgb=stored[..., :3], valid=stored[..., 3] > 0)
+    image = load_image(image_path, mask_path, cameras, index, is_gray)
+    load_cache.write_array(path, np.concatenate([image.rgb, image.valid[..., None].astype(np.uint8) * 255], axis=-1))
+    return image
 
 
 @dataclass
 class PixelTable:
-    """Every usable pixel of a split, flattened so a batch is one random gather."""
+    """Every usable pixel of a split, flattened so a batch is one random gather: 7 bytes a
+    pixel (color, and where it is in its photo); the photo of a row comes from `offsets`."""
 
     rgb: Tensor  # uint8 [num_pixels, 3]
-    xy: Tensor  # float32 [num_pixels, 2], pixel centers (x + 0.5, y + 0.5)
-    image_index: Tensor  # long [num_pixels]
+    pixel: Tensor  # int32 [num_pixels]: y * width + x in its photo
+    offsets: Tensor  # long [num_images + 1]: photo i's pixels are rows offsets[i]:offsets[i + 1]
+    widths: Tensor  # long [num_images]
 
     def __len__(self) -> int:
         return self.rgb.shape[0]
 
+    def image_index(self, rows: Tensor) -> Tensor:  # [n] -> long [n]
+        return torch.searchsorted(self.offsets, rows, right=True) - 1
+
+    def xy(self, rows: Tensor, image_index: Tensor) -> Tensor:  # [n], [n] -> float32 [n, 2], pixel centers
+        pixel, width = self.pixel[rows].long(), self.widths[image_index]
+        return torch.stack([pixel % width, pixel // width], dim=-1).float() + 0.5
+
     @staticmethod
     def from_images(images: List[LoadedImage], image_filenames: List[Path]) -> "PixelTable":
-        rgbs, xys, indices = [], [], []
-        for index, image in enumerate(images):
-            ys, xs = np.nonzero(image.valid)
-            rgbs.append(image.rgb[ys, xs])
-            xys.append(np.stack([xs, ys], axis=-1).astype(np.float32) + 0.5)
-            indices.append(np.full(len(xs), index, dtype=np.int64))
-        if sum(len(x) for x in xys) == 0:
+        counts = [int(image.valid.sum()) for image in images]
+        if sum(counts) == 0:
             raise CpastUserError(f"{image_filenames[0].parent}: every pixel is masked out; nothing to train on")
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        rgb = np.empty((offsets[-1], 3), dtype=np.uint8)
+        pixel = np.empty(offsets[-1], dtype=np.int32)
+        for index, image in enumerate(images):  # filled in place: no per-photo copies to concatenate
+            valid = image.valid.reshape(-1)
+            rows = slice(offsets[index], offsets[index + 1])
+            rgb[rows] = image.rgb.reshape(-1, 3)[valid]
+            pixel[rows] = np.flatnonzero(valid)
         return PixelTable(
-            rgb=torch.from_numpy(np.concatenate(rgbs)),
-            xy=torch.from_numpy(np.concatenate(xys)),
-            image_index=torch.from_numpy(np.concatenate(indices)),
+            rgb=torch.from_numpy(rgb),
+            pixel=torch.from_numpy(pixel),
+            offsets=torch.from_numpy(offsets),
+            widths=torch.tensor([image.valid.shape[1] for image in images], dtype=torch.long),
         )

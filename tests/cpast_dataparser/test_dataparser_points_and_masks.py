@@ -42,7 +42,7 @@ def test_masks_of_images_not_in_the_model_are_ignored_with_a_warning(tmp_path, c
     write_image(root / "masks" / "unregistered photo é.jpg.png", np.full((HEIGHT // 2, WIDTH), 255, np.uint8))
     masks = parse(root).mask_filenames
     assert [m.name for m in masks if m is not None] == ["img_001.png.png"]
-    warning = capsys.readouterr().err.strip()
+    warning = next(line for line in capsys.readouterr().err.splitlines() if line.startswith("warning:"))  # (progress bars beside it)
     assert warning == f"warning: {root / 'masks'}: 1 mask(s) for no image of the COLMAP model, ignored (e.g. unregistered photo é.jpg.png)"
 
 

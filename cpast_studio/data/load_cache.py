@@ -1,0 +1,81 @@
+"""The load's cache beside the workspace (`<data>/cpast_cache/`): what a second run on the same
+photos would compute again (undistorted resized photos, gray flags) is read back instead.
+
+An entry is named by a key over everything it was computed from, the files' size and
+modification time included: a changed photo, mask or camera makes a new key, so a stale entry
+is never read (it stays on disk until the folder is deleted). A workspace that cannot be
+written to just goes uncached."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+CACHE_FOLDER_NAME = "cpast_cache"
+CACHE_VERSION = 1  # raise when what an entry holds changes meaning
+
+
+def cache_folder(data: Path) -> Path:
+    return Path(data) / CACHE_FOLDER_NAME
+
+
+def file_stamp(path: Optional[Path]) -> Any:
+    """What identifies a file's content for the cache: resolved path, size, modification time."""
+    if path is None:
+        return None
+    stat = Path(path).stat()
+    return [str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns]
+
+
+def cache_key(*parts: Any) -> str:
+    """A file-name-safe digest of JSON-able parts."""
+    text = json.dumps([CACHE_VERSION, *parts], sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()
+
+
+def read_array(path: Path) -> Optional[np.ndarray]:
+    """The cached array, or None if absent or unreadable (then it is computed again)."""
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+
+
+def write_array(path: Path, array: np.ndarray) -> None:
+    """Write atomically (a reader never sees half a file); on any OS error, warn and go on."""
+    _write_atomically(path, lambda file: np.save(file, array, allow_pickle=False))
+
+
+def read_json(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def write_json(path: Path, payload: dict) -> None:
+    _write_atomically(path, lambda file: file.write(json.dumps(payload).encode()))
+
+
+_warned = set()
+
+
+def _write_atomically(path: Path, write) -> None:
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=".tmp_", suffix=path.suffix)
+        with os.fdopen(descriptor, "wb") as file:
+            write(file)
+        os.replace(temporary, path)
+    except OSError as error:
+        if path.parent not in _warned:
+            _warned.add(path.parent)
+            print(f"warning: {path.parent}: cannot write the load cache ({error.strerror}); the next run loads again", file=sys.stderr)
