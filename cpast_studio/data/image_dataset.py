@@ -117,8 +117,12 @@ class PixelTable:
         for index, image in enumerate(images):  # filled in place: no per-photo copies to concatenate
             valid = image.valid.reshape(-1)
             rows = slice(offsets[index], offsets[index + 1])
-            rgb[rows] = image.rgb.reshape(-1, 3)[valid]
-            pixel[rows] = np.flatnonzero(valid)
+            if counts[index] == valid.size:  # no pixel masked out: plain copies
+                rgb[rows] = image.rgb.reshape(-1, 3)
+                pixel[rows] = np.arange(valid.size, dtype=np.int32)
+            else:
+                rgb[rows] = image.rgb.reshape(-1, 3)[valid]
+                pixel[rows] = np.flatnonzero(valid)
         return PixelTable(
             rgb=torch.from_numpy(rgb),
             pixel=torch.from_numpy(pixel),
