@@ -272,3 +272,16 @@ def test_generator_runs_with_other_options(tmp_path):
 
     colored = np.abs(chromaticity(gt_colors) - 1 / 3).sum(axis=1) > COLORED_THRESHOLD
     assert colored.any() and (gt_colors[colored, 1] > gt_colors[colored, 0]).all()  # the green copper spire
+
+
+def test_vis_writer_of_equal_lists_writes_what_the_list_writer_writes(tmp_path):
+    sys.path.insert(0, str(REPO / "examples"))
+    from synthetic.colmap_writer import write_fused_vis
+
+    lists = np.random.default_rng(0).integers(0, 50, (11, 3)).astype(np.uint32)  # [points, images per point]
+    write_fused_vis(tmp_path / "array.vis", lists, chunk_points=4)  # chunks of 4, 4, 3 points
+    write_fused_vis(tmp_path / "lists.vis", [row for row in lists])
+    assert (tmp_path / "array.vis").read_bytes() == (tmp_path / "lists.vis").read_bytes()
+    words = np.fromfile(tmp_path / "array.vis", dtype="<u4", offset=8).reshape(11, 4)
+    assert int(np.fromfile(tmp_path / "array.vis", dtype="<u8", count=1)[0]) == 11
+    assert (words[:, 0] == 3).all() and np.array_equal(words[:, 1:], lists)
