@@ -173,14 +173,15 @@ class ColmapDataParser(DataParser):
     def _visibility(self, vis_path: Path, num_points: int, dense_names: List[str]) -> PointVisibility:
         """read_visibility, or its lists from the load cache when the file and the dense model's
         images are the same."""
+        cap = self.config.dense_max_points_per_image
         if not self.config.cache or not vis_path.is_file():
-            return read_visibility(vis_path, num_points, len(dense_names))
-        key = load_cache.cache_key(load_cache.file_stamp(vis_path), num_points, dense_names)
+            return read_visibility(vis_path, num_points, len(dense_names), cap)
+        key = load_cache.cache_key(load_cache.file_stamp(vis_path), num_points, dense_names, cap)
         folder = load_cache.cache_folder(self.config.data)
         offsets, point_indices = (load_cache.read_array(folder / f"vis_{key}_{part}.npy") for part in ("offsets", "points"))
         if offsets is not None and point_indices is not None and len(offsets) == len(dense_names) + 1 and offsets[-1] == len(point_indices):
             return PointVisibility(num_points, offsets, point_indices)
-        visibility = read_visibility(vis_path, num_points, len(dense_names))
+        visibility = read_visibility(vis_path, num_points, len(dense_names), cap)
         load_cache.write_array(folder / f"vis_{key}_offsets.npy", visibility.offsets)
         load_cache.write_array(folder / f"vis_{key}_points.npy", visibility.point_indices)
         return visibility

@@ -30,6 +30,8 @@ class ColmapDataParserConfig(DataParserConfig):
     """Visibility of the dense points; None takes <dense_points_path>.vis, COLMAP's own name for it."""
     dense_model_path: Optional[Path] = None
     """Model whose image order fused.ply.vis uses; None takes dense/sparse if present (the undistorted model fusion ran on), else the sparse model."""
+    dense_max_points_per_image: int = 200_000
+    """An image whose .vis list is longer keeps every k-th point (0: all): the geometry losses draw a few thousand points a step from one list, and lists of millions (fusion listing every image that sees a point) would only cost memory, 4 bytes an entry."""
     max_image_size: int = 400
     """Longest image side in pixels (never upscaled; 0 keeps full size): archival scans carry little detail beyond this, and it keeps training fast."""
     gray_image_names: List[str] = field(default_factory=list)

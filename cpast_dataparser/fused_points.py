@@ -12,6 +12,7 @@ registered images in image_id order.
 from __future__ import annotations
 
 import array
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Tuple
@@ -19,6 +20,7 @@ from typing import List, Tuple
 import numpy as np
 
 from cpast_studio.utils.errors import CpastUserError
+from cpast_studio.utils.progress import progress_bar
 
 PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -77,11 +79,14 @@ def read_fused_ply(path: Path) -> DensePoints:
     return DensePoints(positions, colors)
 
 
-def read_visibility(path: Path, num_points: int, num_images: int, chunk_words: int = VIS_CHUNK_WORDS) -> PointVisibility:
+def read_visibility(path: Path, num_points: int, num_images: int, max_points_per_image: int = 0,
+                    chunk_words: int = VIS_CHUNK_WORDS) -> PointVisibility:
     """Parse fused.ply.vis into per-image point lists, checking it against the PLY's point count
     and the dense model's number of registered images. The file is streamed, `chunk_words`
     words at a time, three times (the counts, the images' totals, the lists): memory holds the
-    lists (4 bytes an observation) and one chunk, never the whole file."""
+    lists (4 bytes an observation) and one chunk, never the whole file. With
+    `max_points_per_image` > 0, an image that lists more keeps every k-th of its points (in the
+    file's order), so that the lists stay under num_images * max_points_per_image entries."""
     size = path.stat().st_size if path.is_file() else None
     if size is None:
         raise CpastUserError(f"{path}: file not found.")
@@ -92,27 +97,38 @@ def read_visibility(path: Path, num_points: int, num_images: int, chunk_words: i
         raise CpastUserError(f"{path}: lists {stored_points} points but the PLY file has {num_points}.")
     if num_points >= 2**31:
         raise CpastUserError(f"{path}: {num_points} points; at most 2^31 - 1 are supported.")
-    counts = _point_counts(path, stored_points, (size - 8) // 4, chunk_words)  # [num_points]
+    with progress_bar(None, f"Reading {path.name} (counts)", total=num_points, unit="point") as bar:
+        counts = _point_counts(path, stored_points, (size - 8) // 4, chunk_words, bar)  # [num_points]
     per_image = np.zeros(num_images, dtype=np.int64)
-    for _, images in _observation_chunks(path, counts, chunk_words):
-        if images.size and int(images.max()) >= num_images:
-            raise CpastUserError(
-                f"{path}: image index {int(images.max())} out of range: the dense model has {num_images} registered images."
-            )
-        per_image += np.bincount(images, minlength=num_images)
-    offsets = np.concatenate([[0], np.cumsum(per_image)]).astype(np.int64)
+    with progress_bar(None, f"Reading {path.name} (images' totals)", total=num_points, unit="point") as bar:
+        for points, images in _observation_chunks(path, counts, chunk_words):
+            if images.size and int(images.max()) >= num_images:
+                raise CpastUserError(
+                    f"{path}: image index {int(images.max())} out of range: the dense model has {num_images} registered images."
+                )
+            per_image += np.bincount(images, minlength=num_images)
+            bar.update(int(points[-1]) + 1 - bar.n if len(points) else 0)
+    stride = np.maximum(1, -(-per_image // max_points_per_image)) if max_points_per_image > 0 else np.ones_like(per_image)
+    offsets = np.concatenate([[0], np.cumsum(-(-per_image // stride))]).astype(np.int64)  # [num_images + 1], kept lists
     point_indices = np.empty(int(offsets[-1]), dtype=np.int32)
-    cursor = offsets[:-1].copy()  # [num_images]: next free slot of each image's list
-    for points, images in _observation_chunks(path, counts, chunk_words):
-        # by image, points still increasing (radix sort for 16-bit image indices)
-        order = np.argsort(images.astype(np.uint16) if num_images <= 2**16 else images, kind="stable")
-        chunk_per_image = np.bincount(images, minlength=num_images)
-        first_in_chunk = np.cumsum(chunk_per_image) - chunk_per_image  # [num_images]
-        sorted_images = images[order]
-        slots = cursor[sorted_images] + np.arange(len(order)) - first_in_chunk[sorted_images]
-        point_indices[slots] = points[order]
-        cursor += chunk_per_image
-    offsets, point_indices = unique_within_lists(offsets, point_indices)
+    rank_start = np.zeros(num_images, dtype=np.int64)  # [num_images]: each image's observations so far
+    with progress_bar(None, f"Reading {path.name} (lists)", total=num_points, unit="point") as bar:
+        for points, images in _observation_chunks(path, counts, chunk_words):
+            # by image, points still increasing (radix sort for 16-bit image indices)
+            order = np.argsort(images.astype(np.uint16) if num_images <= 2**16 else images, kind="stable")
+            chunk_per_image = np.bincount(images, minlength=num_images)
+            sorted_images = images[order]
+            ranks = rank_start[sorted_images] + np.arange(len(order)) - (np.cumsum(chunk_per_image) - chunk_per_image)[sorted_images]
+            kept = ranks % stride[sorted_images] == 0
+            slots = offsets[sorted_images[kept]] + ranks[kept] // stride[sorted_images[kept]]
+            point_indices[slots] = points[order[kept]]
+            rank_start += chunk_per_image
+            bar.update(int(points[-1]) + 1 - bar.n if len(points) else 0)
+        offsets, point_indices = unique_within_lists(offsets, point_indices)
+        bar.set_postfix_str(f"{len(point_indices):,} observations in {num_images:,} images' lists")
+    if (stride > 1).any():
+        print(f"note: {path}: {int((stride > 1).sum())} image(s) list more than {max_points_per_image:,} points; "
+              f"every k-th is kept (up to k = {int(stride.max())})", file=sys.stderr)
     return PointVisibility(stored_points, offsets, point_indices)
 
 
@@ -129,7 +145,7 @@ def unique_within_lists(offsets: np.ndarray, point_indices: np.ndarray):
     return np.concatenate([[0], np.cumsum(kept_per_list)]).astype(np.int64), point_indices[~repeated]
 
 
-def _point_counts(path: Path, num_points: int, num_words: int, chunk_words: int) -> np.ndarray:
+def _point_counts(path: Path, num_points: int, num_words: int, chunk_words: int, bar) -> np.ndarray:
     """[num_points] uint32: each point's count of images. Each count says where the next one is,
     so this is a walk; it runs chunk by chunk over memoryviews (plain Python ints), ~0.1 s per
     million points."""
@@ -145,6 +161,7 @@ def _point_counts(path: Path, num_points: int, num_words: int, chunk_words: int)
                 counts[point] = count
                 position += count + 1
                 point += 1
+            bar.update(point - bar.n)
     if point < num_points or position > num_words:
         raise CpastUserError(f"{path}: truncated .vis file (ends inside point {min(point, num_points - 1)} of {num_points}).")
     if position != num_words:

@@ -114,7 +114,8 @@ class PixelTable:
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         rgb = np.empty((offsets[-1], 3), dtype=np.uint8)
         pixel = np.empty(offsets[-1], dtype=np.int32)
-        for index, image in enumerate(images):  # filled in place: no per-photo copies to concatenate
+        bar = progress_bar(enumerate(images), f"Pixel table ({int(offsets[-1]):,} pixels)", total=len(images), unit="photo")
+        for index, image in bar:  # filled in place: no per-photo copies to concatenate
             valid = image.valid.reshape(-1)
             rows = slice(offsets[index], offsets[index + 1])
             if counts[index] == valid.size:  # no pixel masked out: plain copies

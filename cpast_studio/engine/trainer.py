@@ -36,10 +36,10 @@ def seed_everything(seed: int, deterministic: bool) -> None:
     torch.manual_seed(seed)
     # CPU index_put_(accumulate=True), the hash grid's backward, adds with float atomics across
     # threads unless deterministic algorithms are on; warn_only keeps CUDA ops without a
-    # deterministic version running. Only called when it changes something: the call imports
-    # torch._dynamo (5 s of a start on a busy 2-core machine).
-    if deterministic or torch.are_deterministic_algorithms_enabled():
-        torch.use_deterministic_algorithms(deterministic, warn_only=True)
+    # deterministic version running. torch.use_deterministic_algorithms also sets the flag of
+    # torch.compile's inductor, and imports it to do so (2-7 s of every start); nothing here
+    # compiles, so the flag is set where the kernels read it.
+    torch._C._set_deterministic_algorithms(deterministic, warn_only=True)
 
 
 class Trainer:

@@ -69,6 +69,15 @@ def test_vis_read_in_chunks_gives_the_same_lists(tmp_path, chunk_words):
     assert lists(read_visibility(path, 40, 6, chunk_words=chunk_words)) == expected
 
 
+def test_vis_lists_longer_than_the_cap_keep_every_kth_point(tmp_path, capsys):
+    path = tmp_path / "fused.ply.vis"
+    path.write_bytes(vis_bytes([[0, 1]] * 10 + [[1]] * 2))  # image 0: 10 points, image 1: 12
+    visibility = read_visibility(path, 12, 2, max_points_per_image=3, chunk_words=7)
+    assert lists(visibility) == [[0, 4, 8], [0, 4, 8]]  # every 4th (ceil(10 / 3), ceil(12 / 3))
+    assert "2 image(s) list more than 3 points" in capsys.readouterr().err
+    assert lists(read_visibility(path, 12, 2, max_points_per_image=12)) == [list(range(10)), list(range(12))]
+
+
 def test_vis_point_listed_twice_for_an_image_counts_once(tmp_path):
     path = tmp_path / "fused.ply.vis"
     path.write_bytes(vis_bytes([[1, 1, 0], [1]]))
