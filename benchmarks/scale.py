@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -33,6 +34,11 @@ RESULTS = REPO / "benchmarks" / "results"
 CASES = ((600, 5_000_000), (1400, 10_000_000))
 TARGETS = {600: (60.0, 4096.0), 1400: (120.0, 8192.0)}  # photos: (s to the first step, peak MB)
 SECOND_RUN_TARGET_S = 20.0
+
+
+def machine() -> dict:
+    cpus = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")]
+    return {"cpu": cpus[0] if cpus else platform.machine(), "cores": os.cpu_count(), "load_average": list(os.getloadavg())}
 
 
 def peak_resident_mb() -> float:
@@ -106,21 +112,26 @@ def verdict(value: float, limit: float) -> str:
 def table(results: dict) -> str:
     machine, demo = results["machine"], results["demo"]
     lines = [f"Machine: {machine['cpu']}, {machine['cores']} cores; load average {machine['load_average'][0]:.1f} at the start, "
-             f"{results['load_average_end'][0]:.1f} at the end. Steps timed: {results['steps']} after the first.", "",
-             f"Demo ({DEMO.name}): {demo['to_first_step_s']:.1f} s to the first step, {demo['peak_mb']:,.0f} MB peak, "
-             f"{demo['rays_per_second']:,.0f} rays/s.", "",
-             "| photos | points | .vis MB | generate s | 1st run: s to step 1 | peak MB | 2nd run: s to step 1 | peak MB | rays/s (2nd run) | vs demo | targets met |",
+             f"{results['load_average_end'][0]:.1f} at the end. Rays/s over {results['steps']} steps after the first.", "",
+             f"Demo ({DEMO.name}): {demo['to_first_step_s']:.1f} s to the end of the first step (load {demo['import_s'] + demo['setup_s']:.1f} s "
+             f"+ step {demo['first_step_s']:.1f} s), {demo['peak_mb']:,.0f} MB peak, {demo['rays_per_second']:,.0f} rays/s.", "",
+             "| photos | points | .vis MB | generate s | 1st run: s to end of step 1 (load + step) | peak MB | "
+             "2nd run: s (load + step) | peak MB | rays/s (1st, 2nd run) | vs demo | targets met |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for case in results["cases"]:
         first, second = case["first_run"], case["second_run"]
-        ratio = second["rays_per_second"] / demo["rays_per_second"]
+        ratio = min(first["rays_per_second"], second["rays_per_second"]) / demo["rays_per_second"]
         limit_s, limit_mb = TARGETS.get(case["photos"], (float("inf"), float("inf")))
         met = [f"time {verdict(first['to_first_step_s'], limit_s)}", f"memory {verdict(max(first['peak_mb'], second['peak_mb']), limit_mb)}",
                f"2nd run {verdict(second['to_first_step_s'], SECOND_RUN_TARGET_S)}", f"speed {'yes' if ratio >= 0.9 else '**no**'}"]
         lines.append(f"| {case['photos']:,} | {case['points']:,} | {case['vis_mb']:,.0f} | {case['generate_s']:.0f} | "
-                     f"{first['to_first_step_s']:.1f} | {first['peak_mb']:,.0f} | {second['to_first_step_s']:.1f} | {second['peak_mb']:,.0f} | "
-                     f"{second['rays_per_second']:,.0f} | {ratio:.2f} | {', '.join(met)} |")
+                     f"{run_cell(first)} | {first['peak_mb']:,.0f} | {run_cell(second)} | {second['peak_mb']:,.0f} | "
+                     f"{first['rays_per_second']:,.0f}, {second['rays_per_second']:,.0f} | {ratio:.2f} | {', '.join(met)} |")
     return "\n".join(lines)
+
+
+def run_cell(run: dict) -> str:
+    return f"{run['to_first_step_s']:.1f} ({run['import_s'] + run['setup_s']:.1f} + {run['first_step_s']:.1f})"
 
 
 def main() -> None:
@@ -139,8 +150,6 @@ def main() -> None:
         parser.error("--photos and --points go together")
     cases = [(60, 200_000)] if args.quick else [(args.photos, args.points)] if args.photos else CASES
     steps = 3 if args.quick else args.steps
-    from speed import machine
-
     results = {"machine": machine(), "steps": steps, "command": " ".join(sys.argv)}
     results["demo"] = run_worker(DEMO, args.work_dir / "runs", steps)
     results["cases"] = [measure_case(args.work_dir, photos, points, args.images_per_point, steps) for photos, points in cases]

@@ -5,6 +5,7 @@ in time; and --resume or --load-dir then finish with exactly the result of an un
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -61,8 +62,8 @@ def wait_for_step(run: Path, process: subprocess.Popen, step: int) -> None:
 
 
 def stop_lines(stderr: str) -> list:
-    """What the command said besides its progress bars."""
-    return [line for line in stderr.replace("\r", "\n").splitlines() if line.strip() and not line.startswith(("Training", "Loading"))]
+    """What the command said besides its progress bars (tqdm's '<percent>%|')."""
+    return [line for line in stderr.replace("\r", "\n").splitlines() if line.strip() and not re.search(r"\d+%\|", line)]
 
 
 def kill_after_checkpoint(checkpoints: Path, process: subprocess.Popen, after_step: int, delay: float) -> None:
