@@ -1,5 +1,6 @@
 """fused.ply (header-driven PLY reader) and fused.ply.vis parsing, with their error cases."""
 
+
 import numpy as np
 import pytest
 
@@ -103,7 +104,7 @@ def test_vis_errors_name_the_file(tmp_path, content, num_points, message):
         read_visibility(path, num_points=num_points, num_images=3)
 
 
-def test_vis_of_a_million_points_in_chunks(tmp_path):
+def test_vis_of_a_million_points_in_chunks(tmp_path):  # its speed: benchmarks, not a timed test
     rng = np.random.default_rng(1)
     num_points = 1_000_000
     counts = rng.integers(1, 8, num_points).astype(np.uint32)

@@ -43,7 +43,7 @@ def test_dense_lists_are_read_back_until_the_vis_file_changes(tmp_path):
     positions = np.random.default_rng(3).normal(0, 1, (5, 3))
     write_dense(root, [[0], [3], [3, 6], [], [0, 6]], positions)
     first = parse(root).metadata[MetadataKey.DENSE_POINTS]
-    assert len(list(cache_folder(root).glob("vis_*_points.npy"))) == 1
+    assert len(list(cache_folder(root).glob("vis_*.npz"))) == 1
     again = parse(root).metadata[MetadataKey.DENSE_POINTS]
     assert again.offsets.tolist() == first.offsets.tolist() and again.point_indices.tolist() == first.point_indices.tolist()
     stamp = (root / "dense" / "fused.ply.vis").stat().st_mtime_ns

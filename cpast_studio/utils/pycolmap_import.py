@@ -1,4 +1,4 @@
-"""pycolmap, imported the one safe way: `from cpast_dataparser.pycolmap_import import pycolmap`.
+"""pycolmap, imported the one safe way: `from cpast_studio.utils.pycolmap_import import pycolmap`.
 
 cv2 comes first: with pycolmap 4.2.1, importing pycolmap before cv2 or PIL makes later PNG
 writes crash or hang. Then Python's stop-signal handlers go back in place: pycolmap installs
