@@ -84,7 +84,7 @@ def read_registered_image_names(path: Path) -> List[str]:
 
 
 def _load_reconstruction(path: Path):
-    from cpast_dataparser.pycolmap_import import pycolmap  # lazily: --help stays fast
+    from cpast_studio.utils.pycolmap_import import pycolmap  # lazily: --help stays fast
 
     try:
         return pycolmap.Reconstruction(str(path))

@@ -6,7 +6,7 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -25,6 +25,7 @@ from cpast_studio.utils.progress import progress_bar
 class LoadedImage:
     rgb: np.ndarray  # uint8 [height, width, 3]; a gray photo holds its luminance in all channels
     valid: np.ndarray  # bool [height, width]: not masked out and inside the undistorted image
+    num_masked: int = 0  # pixels its mask takes out (at the camera's size, before undistortion)
 
 
 def _as_rgb(image: np.ndarray, is_gray: bool) -> np.ndarray:  # -> uint8 [h, w, 3]
@@ -39,50 +40,61 @@ def _as_rgb(image: np.ndarray, is_gray: bool) -> np.ndarray:  # -> uint8 [h, w, 
 
 
 def load_image(
-    image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool
+    image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool,
+    ignored_labels: Sequence[int] = (),
 ) -> LoadedImage:
-    """The photo at the camera's (possibly reduced) size with distortion removed."""
+    """The photo at the camera's (possibly reduced) size with distortion removed; `ignored_labels`
+    are masked where the mask is a label map."""
     width, height = int(cameras.width[index]), int(cameras.height[index])
     # Pixels as stored, as COLMAP reads them (it ignores EXIF orientation).
     rgb = resize_image(_as_rgb(read_image(image_path, apply_exif_orientation=False), is_gray), width, height)
     valid = np.ones((height, width), dtype=np.uint8)
     if mask_path is not None:
-        mask = read_mask(mask_path)
+        mask = read_mask(mask_path, ignored_labels=ignored_labels)
         valid = resize_image(mask.astype(np.uint8), width, height, nearest=True)
+    num_masked = int(valid.size - np.count_nonzero(valid))
     intrinsics = cameras.intrinsics_matrix(index)
     distortion = cameras.distortion_params[index].numpy()
     rgb = undistort_image(rgb, intrinsics, distortion)
     valid = undistort_image(valid, intrinsics, distortion, nearest=True)
-    return LoadedImage(rgb=rgb, valid=valid.astype(bool))
+    return LoadedImage(rgb=rgb, valid=valid.astype(bool), num_masked=num_masked)
 
 
 def load_split_images(outputs: DataparserOutputs, description: str, cache: Optional[Path] = None) -> List[LoadedImage]:
     """The split's photos, loaded in parallel (decoding, resizing and undistorting release the
     GIL); with a cache folder, each photo is read back from it when its files and camera are
-    unchanged, and written there otherwise (load_cache.py)."""
+    unchanged, and written there otherwise (load_cache.py). Says how many pixels its masks take out."""
     is_gray = outputs.metadata.get(MetadataKey.IS_GRAY)
     masks = outputs.mask_filenames or [None] * len(outputs.image_filenames)
 
     def load(index: int) -> LoadedImage:
         gray = bool(is_gray[index]) if is_gray is not None else False
-        if cache is None:
-            return load_image(outputs.image_filenames[index], masks[index], outputs.cameras, index, gray)
-        return _cached_image(cache, outputs.image_filenames[index], masks[index], outputs.cameras, index, gray)
+        arguments = (outputs.image_filenames[index], masks[index], outputs.cameras, index, gray, outputs.mask_ignored_labels)
+        return load_image(*arguments) if cache is None else _cached_image(cache, *arguments)
 
     with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
         loaded = pool.map(load, range(len(outputs.image_filenames)))
-        return list(progress_bar(loaded, f"{description} ({'cached, ' if cache else ''}resize, undistort)", total=len(outputs.image_filenames), unit="photo"))
+        bar = progress_bar(loaded, f"{description} ({'cached, ' if cache else ''}resize, undistort)", total=len(outputs.image_filenames), unit="photo")
+        images = list(bar)
+    masked = sum(image.num_masked for image in images)
+    if any(mask is not None for mask in masks):
+        total = sum(image.valid.size for image in images)
+        print(f"{description}: masks take out {masked} of {total} pixels ({100 * masked / total:.2f}%), "
+              f"in {sum(image.num_masked > 0 for image in images)} of {len(images)} photos")
+    return images
 
 
-def _cached_image(cache: Path, image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool) -> LoadedImage:
+def _cached_image(cache: Path, image_path: Path, mask_path: Optional[Path], cameras: Cameras, index: int, is_gray: bool,
+                  ignored_labels: Sequence[int]) -> LoadedImage:
     camera = [int(cameras.width[index]), int(cameras.height[index]), cameras.intrinsics_matrix(index).tolist(),
               cameras.distortion_params[index].tolist()]
-    path = cache / "photos" / f"{load_cache.cache_key(load_cache.file_stamp(image_path), load_cache.file_stamp(mask_path), camera, is_gray)}.npy"
-    stored = load_cache.read_array(path)  # uint8 [h, w, 4]: rgb, then 255 where valid
-    if stored is not None and stored.shape == (camera[1], camera[0], 4):
-        return LoadedImage(rgb=stored[..., :3], valid=stored[..., 3] > 0)
-    image = load_image(image_path, mask_path, cameras, index, is_gray)
-    load_cache.write_array(path, np.concatenate([image.rgb, image.valid[..., None].astype(np.uint8) * 255], axis=-1))
+    stamps = load_cache.file_stamp(image_path), load_cache.file_stamp(mask_path)
+    path = cache / "photos" / f"{load_cache.cache_key(*stamps, camera, is_gray, list(ignored_labels))}.npz"
+    stored = load_cache.read_arrays(path)
+    if stored is not None and stored["rgb"].shape == (camera[1], camera[0], 3):
+        return LoadedImage(rgb=stored["rgb"], valid=stored["valid"], num_masked=int(stored["num_masked"]))
+    image = load_image(image_path, mask_path, cameras, index, is_gray, ignored_labels)
+    load_cache.write_arrays(path, rgb=image.rgb, valid=image.valid, num_masked=np.array(image.num_masked))
     return image
 
 

@@ -13,8 +13,9 @@ import json
 import os
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Dict, Optional
 
 import numpy as np
 
@@ -40,17 +41,18 @@ def cache_key(*parts: Any) -> str:
     return hashlib.sha1(text.encode()).hexdigest()
 
 
-def read_array(path: Path) -> Optional[np.ndarray]:
-    """The cached array, or None if absent or unreadable (then it is computed again)."""
+def read_arrays(path: Path) -> Optional[Dict[str, np.ndarray]]:
+    """The cached arrays of an .npz, or None if absent or unreadable (then they are computed again)."""
     try:
-        return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError):
+        with np.load(path, allow_pickle=False) as stored:
+            return {name: stored[name] for name in stored.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         return None
 
 
-def write_array(path: Path, array: np.ndarray) -> None:
-    """Write atomically (a reader never sees half a file); on any OS error, warn and go on."""
-    _write_atomically(path, lambda file: np.save(file, array, allow_pickle=False))
+def write_arrays(path: Path, **arrays: np.ndarray) -> None:
+    """Write an .npz atomically (a reader never sees half a file); on any OS error, warn and go on."""
+    _write_atomically(path, lambda file: np.savez(file, **arrays))
 
 
 def read_json(path: Path) -> dict:

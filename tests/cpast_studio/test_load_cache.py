@@ -34,12 +34,12 @@ def photos(tmp_path, values):
 def test_photos_are_read_back_from_the_cache_until_they_change(tmp_path):
     paths, cache = photos(tmp_path, [10, 20]), tmp_path / "cache"
     first = load_split_images(outputs_for(paths), "test", cache)
-    entries = sorted((cache / "photos").glob("*.npy"))
+    entries = sorted((cache / "photos").glob("*.npz"))
     assert len(entries) == 2 and [int(image.rgb[0, 0, 0]) for image in first] == [10, 20]
     for entry in entries:  # a cache that says 77: it is what the next load returns
-        stored = np.load(entry)
-        stored[..., :3] = 77
-        np.save(entry, stored)
+        stored = dict(np.load(entry))
+        stored["rgb"][...] = 77
+        np.savez(entry, **stored)
     assert [int(image.rgb[0, 0, 0]) for image in load_split_images(outputs_for(paths), "test", cache)] == [77, 77]
     stamp = paths[1].stat().st_mtime_ns
     write_image(paths[1], np.full((24, 32, 3), 30, np.uint8))

@@ -51,7 +51,7 @@ def run_command_that_gets_sigterm(pycolmap_import: str) -> subprocess.CompletedP
 
 
 def test_sigterm_after_importing_pycolmap_exits_143_without_a_stack_dump():
-    result = run_command_that_gets_sigterm("from cpast_dataparser.pycolmap_import import pycolmap")
+    result = run_command_that_gets_sigterm("from cpast_studio.utils.pycolmap_import import pycolmap")
     assert result.returncode == 143, result.stderr
     assert result.stderr == "" and "not stopped" not in result.stdout
 
