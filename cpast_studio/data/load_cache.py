@@ -1,5 +1,5 @@
 """The load's cache beside the workspace (`<data>/cpast_cache/`): what a second run on the same
-photos would compute again (undistorted resized photos, gray flags) is read back instead.
+photos would compute again (undistorted resized photos, gray flags, dense per-image lists) is read back instead.
 
 An entry is named by a key over everything it was computed from, the files' size and
 modification time included: a changed photo, mask or camera makes a new key, so a stale entry
