@@ -34,7 +34,7 @@ class VanillaDataManager:
         # Images are undistorted when loaded, so rays use the pinhole model.
         self.train_cameras = self.train_dataparser_outputs.cameras.without_distortion()
         cache = load_cache.cache_folder(config.dataparser.data) if config.cache_photos else None
-        self.train_images = load_split_images(self.train_dataparser_outputs, "Loading train photos", cache)
+        self.train_images = load_split_images(self.train_dataparser_outputs, "Loading train images", cache)
         self.train_pixels = PixelTable.from_images(self.train_images, self.train_dataparser_outputs.image_filenames)
         self.train_is_gray = self._gray_flags(self.train_dataparser_outputs)
         self.train_sampler = PixelSampler(self.train_pixels, config.train_num_rays_per_batch, self.train_is_gray, config.color_ray_share)
@@ -43,7 +43,7 @@ class VanillaDataManager:
         self.eval_cameras = self.eval_images = self.eval_pixels = None
         if self.eval_dataparser_outputs is not None:
             self.eval_cameras = self.eval_dataparser_outputs.cameras.without_distortion()
-            self.eval_images = load_split_images(self.eval_dataparser_outputs, "Loading eval photos", cache)
+            self.eval_images = load_split_images(self.eval_dataparser_outputs, "Loading eval images", cache)
             self.eval_pixels = PixelTable.from_images(self.eval_images, self.eval_dataparser_outputs.image_filenames)
             self.eval_is_gray = self._gray_flags(self.eval_dataparser_outputs)
 
