@@ -34,6 +34,8 @@ class ColmapDataParserConfig(DataParserConfig):
     """Visibility of the dense points; None takes <dense_points_path>.vis, COLMAP's own name for it."""
     dense_model_path: Optional[Path] = None
     """Model whose image order fused.ply.vis uses; None takes dense/sparse if present (the undistorted model fusion ran on), else the sparse model."""
+    dense_max_points_per_image: int = 200_000
+    """An image whose .vis list is longer keeps every k-th point (0: all): the geometry losses draw a few thousand points a step from one list, and lists of millions (fusion listing every image that sees a point) would only cost memory, 4 bytes an entry."""
     max_image_size: int = 400
     """Longest image side in pixels (never upscaled; 0 keeps full size): archival scans carry little detail beyond this, and it keeps training fast."""
     gray_image_names: List[str] = field(default_factory=list)
@@ -60,6 +62,8 @@ class ColmapDataParserConfig(DataParserConfig):
     """Share of the sparse points the sphere must reach before the margin (far outliers, past Tukey's fence, left out): 0.95 cut the generated chapel's spire (docs/cpast_fast_defaults.md)."""
     scene_radius_margin: float = 1.1
     """Factor on that radius: 10% room for the surfaces beyond the sampled points (roofs, edges seen by few images)."""
+    cache: bool = True
+    """Keep the gray flags and the dense points' per-image lists in <data>/cpast_cache/, so the next run on this workspace reads them back (a changed file is read again)."""
     orient_up: bool = True
     """Rotate the scene so that the cameras' average up direction is +z, so meshes stand upright in viewers."""
 

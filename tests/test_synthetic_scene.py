@@ -333,3 +333,16 @@ def test_heritage_recon_lidar_is_points_in_the_gt_frame_around_the_building(heri
     assert np.median(distances) < 0.1 and np.quantile(distances, 0.99) < 0.3  # 0.1 m spacing, 1 cm noise
     inside = np.all((lidar.vertices >= box[0]) & (lidar.vertices <= box[1]), axis=1)
     assert 0.5 < inside.mean() < 1.0  # the scan reaches a little beyond the box
+
+
+def test_vis_writer_of_equal_lists_writes_what_the_list_writer_writes(tmp_path):
+    sys.path.insert(0, str(REPO / "examples"))
+    from synthetic.colmap_writer import write_fused_vis
+
+    lists = np.random.default_rng(0).integers(0, 50, (11, 3)).astype(np.uint32)  # [points, images per point]
+    write_fused_vis(tmp_path / "array.vis", lists, chunk_points=4)  # chunks of 4, 4, 3 points
+    write_fused_vis(tmp_path / "lists.vis", [row for row in lists])
+    assert (tmp_path / "array.vis").read_bytes() == (tmp_path / "lists.vis").read_bytes()
+    words = np.fromfile(tmp_path / "array.vis", dtype="<u4", offset=8).reshape(11, 4)
+    assert int(np.fromfile(tmp_path / "array.vis", dtype="<u8", count=1)[0]) == 11
+    assert (words[:, 0] == 3).all() and np.array_equal(words[:, 1:], lists)
