@@ -109,9 +109,9 @@ def test_vis_lists_the_photos_that_see_each_point_in_dense_sparse_order(corner):
     points = read_fused_ply(workspace / "dense" / "fused.ply")
     views = undistorted_views(workspace / "dense")
     visibility = read_visibility(workspace / "dense" / "fused.ply.vis", len(points.positions), len(views))
-    assert np.all(np.bincount(visibility.points, minlength=len(points.positions)) >= 2)
+    assert np.all(np.bincount(visibility.point_indices, minlength=len(points.positions)) >= 2)
     for index, (name, camera, pose) in enumerate(views):
-        listed = visibility.points[visibility.image_indices == index]
+        listed = visibility.point_indices[visibility.offsets[index]:visibility.offsets[index + 1]]
         local = points.positions[listed] @ pose[:, :3].T + pose[:, 3]
         pixels = camera.img_from_cam(local)
         depth = read_array(workspace / "dense" / "stereo" / "depth_maps" / f"{name}.geometric.bin")
