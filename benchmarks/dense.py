@@ -158,7 +158,7 @@ def main() -> None:
     parser.add_argument("--rescore", action="store_true", help="run nothing: score the points of the last run under --work-dir again")
     parser.add_argument("--stereo-args", nargs=argparse.REMAINDER, default=[], help="more flags for ns-process-data dense (last)")
     args = parser.parse_args()
-    scenes = [(name, scene_folder(name, args.work_dir / "scenes")) for name in args.scenes]
+    scenes = [(name, scene_folder(name, args.work_dir / "scenes", "colmap")) for name in args.scenes]
     scenes += [(path.name, path) for path in args.workspaces]
     results = [evaluate_scene(name, folder, args.work_dir / "runs", args) for name, folder in scenes]
     report = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": machine(), "thresholds": RELATIVE_THRESHOLDS.tolist(), "results": results}
