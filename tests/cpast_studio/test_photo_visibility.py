@@ -11,13 +11,11 @@ import pytest
 import torch
 import trimesh
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from box_scene import BOX_CENTER, BOX_HI, BOX_LO, COLOR_VIEWS, FACE_ALBEDO, FACE_NORMALS, make_box_scene  # noqa: E402
-from cpast_studio.cameras.cameras import Cameras  # noqa: E402
-from cpast_studio.evaluation.color_photos import read_color_photos  # noqa: E402
-from cpast_studio.evaluation.mesh_metrics import color_scores  # noqa: E402
-from cpast_studio.evaluation.photo_visibility import project, seen_by_photos  # noqa: E402
+from box_scene import BOX_CENTER, BOX_HI, BOX_LO, COLOR_VIEWS, FACE_ALBEDO, FACE_NORMALS, GAMMA, make_box_scene
+from cpast_studio.cameras.cameras import Cameras
+from cpast_studio.evaluation.color_photos import read_color_photos
+from cpast_studio.evaluation.mesh_metrics import color_scores
+from cpast_studio.evaluation.photo_visibility import project, seen_by_photos
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -85,7 +83,7 @@ def box_workspace(tmp_path_factory):
         local = local.subdivide()
     world = trimesh.Trimesh(scene.world.points(local.vertices), local.faces, process=False)
     face = np.argmax(local.vertex_normals @ FACE_NORMALS.T, axis=1)
-    world.visual.vertex_colors = np.c_[np.round(255 * FACE_ALBEDO[face] ** (1 / 2.2)), np.full(len(face), 255)].astype(np.uint8)
+    world.visual.vertex_colors = np.c_[np.round(255 * FACE_ALBEDO[face] ** (1 / GAMMA)), np.full(len(face), 255)].astype(np.uint8)
     return scene, world
 
 
