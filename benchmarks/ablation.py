@@ -119,14 +119,23 @@ def train_setting(data: Path, output: Path, color_loss: str, geometry_loss: str,
 
 
 def evaluate(run_dir: Path, gt: trimesh.Trimesh, scene: dict, lidar=None) -> dict:
-    """The default protocol's scores, and NeuralRecon-W's under "neuralrecon_w" given (config, LiDAR points)."""
+    """The default protocol's scores, and NeuralRecon-W's under "neuralrecon_w" given (config, LiDAR
+    points); on a COLMAP-layout scene the color scores split by whether one of the run's color photos sees the gt."""
+    from cpast_studio.evaluation.color_photos import read_run_color_photos
     from cpast_studio.evaluation.mesh_metrics import evaluate_meshes
     from cpast_studio.evaluation.neuralrecon_w import evaluate_neuralrecon_w
     from cpast_studio.scripts.eval_mesh import AUC_THRESHOLDS
 
     pred = trimesh.load(run_dir / "mesh.ply", process=False)
+    seen_by_color = None
+    if lidar is None:  # the gt mesh in the photos' frame
+        photos = read_run_color_photos(run_dir / "config.yml")
+
+        def seen_by_color(points, tolerance):
+            return photos.seen_by(points, gt, tolerance) > 0
     metrics = evaluate_meshes(pred, gt, relative_thresholds=RELATIVE_THRESHOLDS, width=scene["building_width"],
-                              width_source="scene.json", eval_box=scene["eval_box"], eval_box_source="scene.json's eval_box")
+                              width_source="scene.json", eval_box=scene["eval_box"], eval_box_source="scene.json's eval_box",
+                              seen_by_color=seen_by_color)
     if lidar is not None:
         metrics["neuralrecon_w"] = evaluate_neuralrecon_w(pred, lidar[1], lidar[0], METRE_THRESHOLDS, AUC_THRESHOLDS)
     return metrics
@@ -152,12 +161,14 @@ def table(rows: list) -> str:
     """The results table; rows scored with NeuralRecon-W's protocol too get its columns (NRW) first."""
     heritage = any("neuralrecon_w" in row["metrics"] for row in rows)
     header = "| Scene | Views | Setting | " + (f"{_columns('NRW ')} | " if heritage else "")
-    header += _columns() + " | color err (colored gt) | gray ref | ratio | minutes |"
+    header += _columns() + " | color err (colored gt) | gray ref | ratio | seen_by_color ratio | gray_only ratio | minutes |"
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for row in rows:
         m = row["metrics"]
-        colored = (m.get("color") or {}).get("colored") or {}
+        color_rows = m.get("color") or {}
+        colored = color_rows.get("colored") or {}
         color = " | ".join(_number(colored.get(key), digits) for key, digits in (("error", 3), ("gray_reference", 3), ("ratio", 2)))
+        color += "".join(f" | {_number((color_rows.get(part) or {}).get('ratio'), 2)}" for part in ("seen_by_color", "gray_only"))
         theirs = f"{_scores(m['neuralrecon_w'])} | " if heritage else ""
         lines.append(f"| {row['scene']} | {row['views']} | {row['setting']} | {theirs}{_scores(m)} | {color} | {row['minutes']:.1f} |")
     return "\n".join(lines)

@@ -49,8 +49,19 @@ def read_color_photos(workspace: Path, dataparser_name: str) -> ColorPhotos:
     if dataparser_name not in dataparsers:
         raise CpastUserError(f"no dataparser {dataparser_name!r} is installed (installed: {', '.join(dataparsers) or 'none'})")
     config = replace(copy.deepcopy(dataparsers[dataparser_name].config), data=Path(workspace))
-    outputs = config.setup().get_dataparser_outputs("train")
+    return _training_color_photos(config, f"{workspace}: dataparser {dataparser_name!r}")
+
+
+def read_run_color_photos(config_path: Path) -> ColorPhotos:
+    """The training photos of a run (its config.yml) as its own dataparser read them: its subset, its gray flags."""
+    from cpast_studio.utils.config_io import load_config
+
+    return _training_color_photos(load_config(config_path).pipeline.datamanager.dataparser, f"{config_path}: the dataparser")
+
+
+def _training_color_photos(dataparser_config, source: str) -> ColorPhotos:
+    outputs = dataparser_config.setup().get_dataparser_outputs("train")
     is_gray = outputs.metadata.get(MetadataKey.IS_GRAY)
     if is_gray is None:
-        raise CpastUserError(f"{workspace}: dataparser {dataparser_name!r} says nothing of which photos are gray")
+        raise CpastUserError(f"{source} says nothing of which photos are gray")
     return ColorPhotos.of(outputs, is_gray)

@@ -69,7 +69,7 @@ def _clipped(sdf_fn: Callable[[Tensor], Tensor], sphere_radius: Optional[float])
     return clipped_sdf
 
 
-def _evaluate_in_batches(
+def evaluate_in_batches(
     fn: Callable[[Tensor], Tensor], points: Tensor, batch_size: int, device: torch.device
 ) -> Tensor:
     """fn on points [n, 3] (n > 0), in batches on device, without grad: float32 on CPU [n, ...]."""
@@ -97,7 +97,7 @@ class _CoarsePass(NamedTuple):
 def _coarse_pass(sdf_fn, axes: List[Tensor], resolution: int, stride: int, margin: float, batch_size: int, device) -> _CoarsePass:
     index = np.unique(np.r_[np.arange(0, resolution + 1, stride), resolution])
     points = _grid_points([axis[index] for axis in axes])
-    values = _evaluate_in_batches(sdf_fn, points.reshape(-1, 3), batch_size, device).numpy()
+    values = evaluate_in_batches(sdf_fn, points.reshape(-1, 3), batch_size, device).numpy()
     return _CoarsePass(index, values.reshape(points.shape[:3]), margin)
 
 
@@ -144,7 +144,7 @@ def _sample_block(sdf_fn, block_axes: List[Tensor], plan: Tuple[np.ndarray, np.n
     plan says, the plan's values elsewhere."""
     sampled, sdf = plan
     points = _grid_points(block_axes)[torch.from_numpy(sampled)]  # [m, 3]
-    sdf[sampled] = _evaluate_in_batches(sdf_fn, points, batch_size, device).numpy()
+    sdf[sampled] = evaluate_in_batches(sdf_fn, points, batch_size, device).numpy()
     return sdf
 
 
@@ -205,7 +205,7 @@ def _vertex_colors(
     if len(vertices) == 0:
         return np.zeros((0, 4), dtype=np.uint8)
     points = torch.from_numpy(vertices.astype(np.float32))  # [v, 3]
-    rgb = _evaluate_in_batches(color_fn, points, batch_size, device)  # [v, 3]
+    rgb = evaluate_in_batches(color_fn, points, batch_size, device)  # [v, 3]
     rgb = np.round(rgb.clamp(0.0, 1.0).numpy() * 255.0).astype(np.uint8)
     return np.concatenate([rgb, np.full((len(rgb), 1), 255, dtype=np.uint8)], axis=1)
 

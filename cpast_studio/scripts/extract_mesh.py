@@ -1,4 +1,4 @@
-"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512 [--frame gt --scene-config config.yaml] [--color-confidence]"""
+"""ns-extract-mesh --load-config RUN/config.yml --output-path mesh.ply --resolution 512 [--frame gt --scene-config config.yaml] [--color-confidence] [--unseen-color field]"""
 
 from __future__ import annotations
 
@@ -29,6 +29,8 @@ class ExtractMesh:
     """colmap: the SfM frame the photos are posed in; gt: mapped by --scene-config's sfm2gt (a LiDAR scan's metric frame)."""
     scene_config: Optional[Path] = None
     """The scene's config.yaml, for --frame gt."""
+    unseen_color: Literal["measured", "field"] = "measured"
+    """Color where no training color photo sees the surface: measured, the mean hue the color photos show on the seen vertices most like it (in position and the model's material features), at its own luminance (gray if none is seen); field, the color field's extrapolation (invents hues there: docs/color.md)."""
     color_confidence: bool = False
     """Also mark each vertex seen by a training color photo (PLY property seen_by_color) and write <name>_color_confidence.ply colored by it."""
 
@@ -45,7 +47,7 @@ class ExtractMesh:
             output_from_world = read_scene_config(self.scene_config).require("sfm2gt", "by --frame gt")
         _, pipeline, step = eval_setup(self.load_config, device_type=self.device_type)
         path = export_surface_mesh(pipeline, self.output_path, self.resolution, self.block_size, output_from_world,
-                                   self.color_confidence)
+                                   self.color_confidence, self.unseen_color)
         print(f"Mesh of step {step} written to {path} ({'gt' if output_from_world is not None else 'COLMAP world'} frame)")
         if self.color_confidence:
             confidence = confidence_mesh_path(path)

@@ -54,3 +54,39 @@ def test_without_the_option_the_mesh_is_as_before(pipeline, tmp_path):
     path = export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32)
     assert b"seen_by_color" not in path.read_bytes()[:600]
     assert not confidence_mesh_path(path).exists()
+
+
+def test_unseen_vertices_are_colored_from_the_measured_ones_by_the_models_material_features(pipeline, tmp_path, monkeypatch):
+    import cpast_studio.exporter.export_mesh as export_mesh
+
+    calls = []
+
+    def recording(colors, seen, positions, features):
+        calls.append((colors, seen, positions, features, export_mesh_carry(colors, seen, positions, features)))
+        return calls[-1][-1]
+    export_mesh_carry = export_mesh.carry_color_to_unseen
+    monkeypatch.setattr(export_mesh, "carry_color_to_unseen", recording)
+    path = export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32, color_confidence=True)
+    (field, seen, positions, features, carried), = calls
+    assert np.array_equal(seen, seen_flags(path) == 1) and 0 < seen.sum() < len(seen)
+    assert positions.shape == (len(seen), 3)
+    assert features.shape == (len(seen), pipeline.model.config.sdf_field.geometric_feature_dim)
+    saved = trimesh.load(path, process=False).visual.vertex_colors[:, :3]
+    assert np.array_equal(saved, np.round(carried * 255).astype(np.uint8))
+    assert np.array_equal(saved[seen], np.round(field[seen] * 255).astype(np.uint8))
+    assert np.abs(carried[~seen] - field[~seen]).max() > 0.01  # the untrained field's own colors differ
+
+
+def test_the_field_option_keeps_the_fields_colors(pipeline, tmp_path, monkeypatch):
+    import cpast_studio.exporter.export_mesh as export_mesh
+
+    monkeypatch.setattr(export_mesh, "carry_color_to_unseen", lambda *args: pytest.fail("colors carried"))
+    export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32, unseen_color="field")
+
+
+def test_with_only_color_photos_every_photographed_color_is_measured_and_kept(pipeline, tmp_path, monkeypatch):
+    import cpast_studio.exporter.export_mesh as export_mesh
+
+    monkeypatch.setattr(export_mesh, "carry_color_to_unseen", lambda *args: pytest.fail("colors carried"))
+    monkeypatch.setattr(pipeline.datamanager, "train_is_gray", torch.zeros_like(pipeline.datamanager.train_is_gray))
+    export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32)

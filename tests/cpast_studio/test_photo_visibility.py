@@ -98,6 +98,26 @@ def test_each_face_of_the_box_is_seen_by_the_one_color_photo_on_its_side(box_wor
     assert counts.tolist() == [1] * 6  # view 1 sees +x, +y, +z; view 5 the others; the box hides the rest
 
 
+def test_a_runs_own_training_photos_are_its_subset_with_its_gray_flags(box_workspace, tmp_path):
+    import copy
+
+    from cpast_studio.evaluation.color_photos import read_run_color_photos
+    from cpast_studio.utils.config_io import save_config
+    from method_configs import cpast_fast
+
+    scene, box_mesh = box_workspace
+    config = copy.deepcopy(cpast_fast.config)
+    config.data = config.pipeline.datamanager.dataparser.data = scene.root
+    config.pipeline.datamanager.dataparser.train_image_names = ["view_00.png", "view_01.png", "view_02.png"]
+    save_config(config, tmp_path / "config.yml")
+    photos = read_run_color_photos(tmp_path / "config.yml")
+    assert len(photos.cameras) == 3 and photos.color_indices.tolist() == [1]  # view 1, the one color photo of the three
+    half = (BOX_HI - BOX_LO) / 2
+    face_centers = scene.world.points(BOX_CENTER + FACE_NORMALS * half)  # [6, 3]
+    tolerance = 0.01 * float(np.max(BOX_HI - BOX_LO)) * scene.world.scale
+    assert photos.seen_by(face_centers, box_mesh, tolerance).tolist() == [1, 0, 1, 0, 1, 0]  # +x, +y, +z: view 5 is not in the run
+
+
 @pytest.mark.slow  # runs ns-eval-mesh
 def test_ns_eval_mesh_with_the_workspace_writes_both_rows(box_workspace, tmp_path):
     scene, box_mesh = box_workspace
