@@ -59,12 +59,11 @@ def test_without_the_option_the_mesh_is_as_before(pipeline, tmp_path):
 def test_unseen_vertices_are_colored_from_the_measured_ones_by_the_models_material_features(pipeline, tmp_path, monkeypatch):
     import cpast_studio.exporter.export_mesh as export_mesh
 
-    calls = []
+    calls, carry = [], export_mesh.carry_color_to_unseen
 
     def recording(colors, seen, positions, features):
-        calls.append((colors, seen, positions, features, export_mesh_carry(colors, seen, positions, features)))
+        calls.append((colors, seen, positions, features, carry(colors, seen, positions, features)))
         return calls[-1][-1]
-    export_mesh_carry = export_mesh.carry_color_to_unseen
     monkeypatch.setattr(export_mesh, "carry_color_to_unseen", recording)
     path = export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32, color_confidence=True)
     (field, seen, positions, features, carried), = calls
