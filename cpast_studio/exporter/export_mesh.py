@@ -61,7 +61,7 @@ def export_surface_mesh(
         seen = seen_by_color_photos(mesh, pipeline.datamanager, tolerance)
     if carry:
         colors = carry_color_to_unseen(mesh.visual.vertex_colors[:, :3] / 255.0, seen == 1, np.asarray(mesh.vertices),
-                                       material_features(model, mesh))
+                                       material_features_at_vertices(model, mesh))
         mesh.visual.vertex_colors = np.round(colors * 255.0).astype(np.uint8)  # [v, 3]
     outputs = pipeline.datamanager.train_dataparser_outputs
     transform = outputs.dataparser_transform.double().numpy()
@@ -78,7 +78,7 @@ def export_surface_mesh(
     return Path(output_path)
 
 
-def material_features(model, mesh: trimesh.Trimesh) -> Optional[np.ndarray]:
+def material_features_at_vertices(model, mesh: trimesh.Trimesh) -> Optional[np.ndarray]:
     """[v, f] the model's material features at the vertices (normalized frame); None if it has none."""
     features_of = model.material_features()
     if features_of is None or len(mesh.vertices) == 0:
