@@ -23,6 +23,7 @@ import cv2  # imported before anything imports pycolmap (PNG writes break otherw
 import numpy as np
 from PIL import Image
 
+from cpast_studio.data.npy_header_lock import NPY_HEADER_LOCK
 from cpast_studio.utils.errors import CpastUserError
 
 EXIF_ORIENTATION_TAG = 0x0112
@@ -96,7 +97,7 @@ def read_mask(path: Path, apply_exif_orientation: bool = False, ignored_labels: 
 def read_label_map(path: Path) -> np.ndarray:
     """int [H, W]: the class ids in a label map's arr_0."""
     try:
-        with np.load(path) as archive:
+        with NPY_HEADER_LOCK, np.load(path) as archive:
             labels = archive["arr_0"]
     except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
         raise CpastUserError(f"{path}: not a label map (.npz with an arr_0 array: {type(error).__name__})") from error
@@ -108,7 +109,7 @@ def read_label_map(path: Path) -> np.ndarray:
 def _label_map_shape(path: Path) -> Tuple[int, ...]:
     """arr_0's shape from its .npy header, without decompressing the labels."""
     try:
-        with zipfile.ZipFile(path) as archive, archive.open("arr_0.npy") as array:
+        with NPY_HEADER_LOCK, zipfile.ZipFile(path) as archive, archive.open("arr_0.npy") as array:
             major, _ = np.lib.format.read_magic(array)
             read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
             shape, _, _ = read_header(array)

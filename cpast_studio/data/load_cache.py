@@ -19,6 +19,8 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from cpast_studio.data.npy_header_lock import NPY_HEADER_LOCK
+
 CACHE_FOLDER_NAME = "cpast_cache"
 CACHE_VERSION = 1  # raise when what an entry holds changes meaning
 
@@ -44,7 +46,7 @@ def cache_key(*parts: Any) -> str:
 def read_arrays(path: Path) -> Optional[Dict[str, np.ndarray]]:
     """The cached arrays of an .npz, or None if absent or unreadable (then they are computed again)."""
     try:
-        with np.load(path, allow_pickle=False) as stored:
+        with NPY_HEADER_LOCK, np.load(path, allow_pickle=False) as stored:
             return {name: stored[name] for name in stored.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         return None
