@@ -7,9 +7,6 @@ A frozen optimizer, a loss of the wrong sign, photos or mesh colors with their c
 swapped, or colors queried in the wrong frame fail here."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +15,11 @@ import trimesh
 
 from box_scene import BOX_HI, BOX_LO, FACE_NORMALS, face_chromaticity, make_box_scene
 from cpast_studio.evaluation.mesh_metrics import SurfaceIndex, chromaticity, sample_surface
+from short_run import train_shrunk
 
 pytestmark = pytest.mark.slow  # trains ns-train end to end: not in the fast subset (docs/dependencies.md)
 
-STEPS = 150
-SHRUNK = (  # cpast-fast's losses and model, smaller: about 0.1 s a step on 2 cores
-    "--pipeline.datamanager.train-num-rays-per-batch", 256, "--pipeline.model.num-samples", 16,
-    "--pipeline.model.num-importance", 16, "--pipeline.model.num-upsample-steps", 1,
-    "--pipeline.model.num-background-samples", 8, "--pipeline.model.sdf-field.hash-num-levels", 8,
-    "--pipeline.model.sdf-field.hash-log2-size", 14, "--pipeline.model.sdf-field.hash-max-resolution", 128,
-    "--pipeline.model.geometry-loss-num-points", 1024, "--pipeline.model.free-space-loss-num-samples", 1024,
-    "--pipeline.model.cos-anneal-end", STEPS // 4,
-)
+STEPS = 150  # about 30 s on a quiet machine
 MESH_RESOLUTION = 64  # cells of 3.8 cm over the scene sphere (the box: 160 x 120 x 100 cm)
 BOX_WIDTH = float(np.max(BOX_HI - BOX_LO))
 
@@ -39,15 +29,7 @@ def trained(tmp_path_factory):
     """(scene, run folder) of the short run, with its mesh."""
     root = tmp_path_factory.mktemp("learning")
     scene = make_box_scene(root / "box")
-    command = [str(Path(sys.executable).parent / "ns-train"), "cpast-fast", "--data", str(scene.root),
-               "--output-dir", str(root / "runs"), "--experiment-name", "box", "--timestamp", "run", "--vis", "none",
-               "--machine.device-type", "cpu", "--max-num-iterations", str(STEPS), "--steps-per-log", "10",
-               "--steps-per-save", str(10 * STEPS), "--steps-per-eval-batch", "0", "--mesh-resolution",
-               str(MESH_RESOLUTION), *map(str, SHRUNK)]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=1800,  # ~30 s on a quiet machine
-                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
-    assert result.returncode == 0, result.stderr[-3000:]
-    return scene, root / "runs" / "box" / "cpast-fast" / "run"
+    return scene, train_shrunk(scene.root, root / "runs", "box", STEPS, MESH_RESOLUTION)
 
 
 def logged(run: Path) -> list:

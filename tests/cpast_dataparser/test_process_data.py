@@ -16,12 +16,14 @@ import cv2  # noqa: F401 - before anything imports pycolmap
 import numpy as np
 import pycolmap
 import pytest
+import trimesh
 
 from cpast_dataparser.colmap_dataparser_config import ColmapDataParserConfig
 from cpast_dataparser.process_data import command, dense
 from cpast_dataparser.process_data.mvs.dense_stereo import DenseStereoConfig
 from cpast_studio.data.dataparsers.base_dataparser import MetadataKey
 from cpast_studio.data.image_io import read_mask
+from short_run import train_shrunk
 from textured_corner import MASKED, NAMES, SIDE, write_corner_photos
 
 pytestmark = pytest.mark.slow  # runs COLMAP's SfM on a scene: not in the fast subset (docs/dependencies.md)
@@ -162,3 +164,34 @@ def test_overwrite_in_place_replaces_the_model_and_keeps_the_photos(processed, t
     reconstruction = pycolmap.Reconstruction(str(copy / "sparse" / "0"))
     assert sorted(reconstruction.images[i].name for i in reconstruction.reg_image_ids()) == kept
     assert files_under(copy / "images", copy / "masks") == photos_before
+
+
+def distance_to_corner(points: np.ndarray) -> np.ndarray:
+    """[n]: distance of points [n, 3] (true world) to the floor and walls, each [0, SIDE]^2."""
+    distances = []
+    for axis in range(3):
+        in_plane = np.clip(points, 0, SIDE)
+        in_plane[:, axis] = 0.0
+        distances.append(np.linalg.norm(points - in_plane, axis=1))
+    return np.min(distances, axis=0)
+
+
+def test_the_whole_route_photos_to_workspace_to_mesh(processed, tmp_path):
+    """Photos only -> ns-process-data images -> ns-train cpast-fast (shrunk, 300 steps) on its
+    workspace: the mesh it writes, in the SfM model's frame, lies on the corner once the poses'
+    similarity maps it into the true frame, and covers the floor and both walls. Measured: median
+    distance 1.7% of the side (the mesh's cells are 2.5%), a tenth of the vertices 11% or more
+    away (the sky's edge)."""
+    _, truth, _, workspace, _ = processed
+    run = train_shrunk(workspace, tmp_path / "runs", "corner", steps=300, mesh_resolution=64)
+    reconstruction = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
+    estimated = {reconstruction.images[i].name: reconstruction.images[i].cam_from_world().matrix() for i in reconstruction.reg_image_ids()}
+    names = sorted(NAMES)
+    scale, rotation, translation = similarity([estimated[n] for n in names], [truth[n] for n in names])
+    vertices = np.asarray(trimesh.load(run / "mesh.ply", process=False).vertices)
+    in_true_world = scale * vertices @ rotation.T + translation  # [n, 3]
+    distances = distance_to_corner(in_true_world)
+    assert np.median(distances) < 0.03 * SIDE
+    near = in_true_world[distances < 0.03 * SIDE]
+    for axis in range(3):  # the floor and both walls are in the mesh
+        assert (np.abs(near[:, axis]) < 0.03 * SIDE).sum() > 0.1 * len(near), axis
