@@ -9,6 +9,7 @@ width and INLIER_ROTATION degrees. Every posed photo's errors are measured after
 """
 
 from dataclasses import dataclass
+from typing import Optional, Tuple
 
 import cv2  # noqa: F401  (import cv2 before pycolmap, or PNG writes can crash with pycolmap 4.2.1)
 import numpy as np
@@ -26,6 +27,12 @@ class PoseErrors:
     names: list
     rotation_deg: np.ndarray  # [num_photos]
     center: np.ndarray  # [num_photos]
+    similarity: Optional[Tuple[float, np.ndarray, np.ndarray]] = None  # (scale, rotation [3, 3], translation [3]) to the true frame
+
+    def to_true_frame(self, points: np.ndarray) -> np.ndarray:
+        """points [n, 3] of the reconstruction's frame in the true one (a mesh's vertices, say)."""
+        scale, rotation, translation = self.similarity
+        return scale * points @ rotation.T + translation
 
     def accurate(self, max_rotation_deg=1.0, max_center=0.01):
         """bool [num_photos]: posed within both limits."""
@@ -86,6 +93,7 @@ def pose_errors(reconstruction, truth, width):
     names = sorted(true)
     posed = [name for name in names if name in estimated]
     rotation_deg, center = np.full(len(names), np.nan), np.full(len(names), np.nan)
+    similarity = None
     if len(posed) >= 3:
         inliers = posed
         ransac = pycolmap.align_reconstructions_via_proj_centers(reconstruction, truth, INLIER_CENTER * width)
@@ -100,4 +108,4 @@ def pose_errors(reconstruction, truth, width):
                        if r < INLIER_ROTATION and d < INLIER_CENTER * width]
         rows = [names.index(name) for name in posed]
         rotation_deg[rows], center[rows] = rotations, distances / width
-    return PoseErrors(names, rotation_deg, center)
+    return PoseErrors(names, rotation_deg, center, similarity)

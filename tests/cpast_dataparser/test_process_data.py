@@ -1,6 +1,6 @@
 """ns-process-data images on rendered photos of a textured corner (floor and two walls): the
-poses it recovers match the true ones up to a similarity, masks are honored, and the workspace
-is what the dataparser reads.
+poses it recovers match the true ones up to a similarity, masks are honored, the workspace is
+what the dataparser reads, and ns-train meshes the corner from it (the whole photos route).
 
 Why not the demo scene's photos: they are 160-320 px wide, 90% grainy and blurred, of a
 low-contrast facade from up to 230 degrees apart with unknown focal lengths. SIFT finds 90-840

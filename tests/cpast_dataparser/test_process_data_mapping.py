@@ -85,10 +85,14 @@ def test_pose_errors_after_a_similarity_and_with_a_wrong_pose():
     rng = np.random.default_rng(1)
     truth, _ = exact_model(rng)
     estimate = pycolmap.Reconstruction(truth)
-    estimate.transform(pycolmap.Sim3d(0.37, pycolmap.Rotation3d(np.array([0.3, -0.2, 0.5, 0.78]) / np.linalg.norm([0.3, -0.2, 0.5, 0.78])),
-                                      np.array([5.0, -2.0, 11.0])))
+    moved = pycolmap.Sim3d(0.37, pycolmap.Rotation3d(np.array([0.3, -0.2, 0.5, 0.78]) / np.linalg.norm([0.3, -0.2, 0.5, 0.78])),
+                           np.array([5.0, -2.0, 11.0]))
+    estimate.transform(moved)
     errors = pose_errors(estimate, truth, width=4.0)
     assert errors.accurate().all() and np.nanmax(errors.rotation_deg) < 1e-4 and np.nanmax(errors.center) < 1e-6
+    true_points = rng.normal(0, 3, (5, 3))  # a mesh's vertices in the true frame, moved with the model and back
+    in_estimate = moved.scale * true_points @ moved.rotation.matrix().T + moved.translation
+    assert np.abs(errors.to_true_frame(in_estimate) - true_points).max() < 1e-6
     rotate_pose(estimate, "img_5.png", 10.0)
     estimate.deregister_frame(estimate.find_image_with_name("img_1.png").frame_id)
     errors = pose_errors(estimate, truth, width=4.0)
