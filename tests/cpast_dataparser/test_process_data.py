@@ -55,6 +55,12 @@ def files_under(*folders: Path):
     return {path: path.read_bytes() for folder in folders for path in sorted(folder.rglob("*")) if path.is_file()}
 
 
+def posed_cameras(workspace: Path) -> dict:
+    """{name: cam_from_world [3, 4]} of the photos the workspace's model posed."""
+    reconstruction = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
+    return {reconstruction.images[i].name: reconstruction.images[i].cam_from_world().matrix() for i in reconstruction.reg_image_ids()}
+
+
 def centers(cam_from_worlds) -> np.ndarray:  # [n, 3]
     return np.array([-pose[:, :3].T @ pose[:, 3] for pose in cam_from_worlds])
 
@@ -77,8 +83,7 @@ def rotation_angle_degrees(rotation: np.ndarray) -> float:
 
 def test_poses_match_the_true_ones_up_to_a_similarity(processed):
     _, truth, _, workspace, _ = processed
-    reconstruction = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
-    estimated = {reconstruction.images[i].name: reconstruction.images[i].cam_from_world().matrix() for i in reconstruction.reg_image_ids()}
+    estimated = posed_cameras(workspace)
     assert sorted(estimated) == sorted(NAMES)
     names = sorted(NAMES)
     scale, rotation, translation = similarity([estimated[n] for n in names], [truth[n] for n in names])
@@ -184,8 +189,7 @@ def test_the_whole_route_photos_to_workspace_to_mesh(processed, tmp_path):
     away (the sky's edge)."""
     _, truth, _, workspace, _ = processed
     run = train_shrunk(workspace, tmp_path / "runs", "corner", steps=300, mesh_resolution=64)
-    reconstruction = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
-    estimated = {reconstruction.images[i].name: reconstruction.images[i].cam_from_world().matrix() for i in reconstruction.reg_image_ids()}
+    estimated = posed_cameras(workspace)
     names = sorted(NAMES)
     scale, rotation, translation = similarity([estimated[n] for n in names], [truth[n] for n in names])
     vertices = np.asarray(trimesh.load(run / "mesh.ply", process=False).vertices)
