@@ -29,8 +29,7 @@ import trimesh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "examples"))
 sys.path.insert(0, str(REPO / "benchmarks"))
-from sfm import GENERATOR_FLAGS, SETS, photo_set  # noqa: E402
-from speed import machine  # noqa: E402
+from sfm import GENERATOR_FLAGS, SETS, photo_set, run_info, write_results  # noqa: E402
 from synthetic.pose_errors import pose_errors  # noqa: E402
 
 from cpast_studio.evaluation.mesh_metrics import evaluate_meshes  # noqa: E402
@@ -133,8 +132,7 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=Path("/tmp/cpast_sfm_sets"), help="where the sets are generated once")
     parser.add_argument("--work", type=Path, default=Path("/tmp/cpast_photos_to_mesh"), help="workspaces and runs")
     args = parser.parse_args()
-    info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine(),
-            "command": "python benchmarks/photos_to_mesh.py " + " ".join(sys.argv[1:])}
+    info = run_info("photos_to_mesh.py")
     rows = []
     for name in args.sets:
         folder = photo_set(args.cache, name)
@@ -143,10 +141,7 @@ def main() -> None:
         picture(folder / "truth", {row["route"].split(" -> ns-train")[0]: trimesh.load(row["mesh"], process=False) for row in rows[-2:]},
                 RESULTS / f"photos_to_mesh_{name}.png")
         print(table(rows, info), flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "photos_to_mesh.json").write_text(json.dumps({**info, "rows": rows}, indent=1), encoding="utf-8")
-    (RESULTS / "photos_to_mesh.md").write_text(f"`{info['command']}`\n\n" + table(rows, info), encoding="utf-8")
-    print(f"wrote {RESULTS / 'photos_to_mesh.md'} and .json")
+    write_results("photos_to_mesh", rows, info, table(rows, info))
 
 
 if __name__ == "__main__":

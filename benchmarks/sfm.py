@@ -89,18 +89,28 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=Path("/tmp/cpast_sfm_sets"), help="where the sets are generated once")
     parser.add_argument("--workspaces", type=Path, default=Path("/tmp/cpast_sfm_workspaces"), help="the posed workspaces")
     args = parser.parse_args()
-    info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine(),
-            "command": "python benchmarks/sfm.py " + " ".join(sys.argv[1:])}
+    info = run_info("sfm.py")
     rows = []
     for name in args.sets:
         folder = photo_set(args.cache, name)
         seconds = pose_set(folder, args.workspaces / name)
         rows.append(measure(name, folder, args.workspaces / name, seconds))
         print(table(rows, info), flush=True)
+    write_results("sfm", rows, info, table(rows, info))
+
+
+def run_info(script: str) -> dict:
+    """When, on what machine and by which command a benchmark ran: the header of its results."""
+    return {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": machine(),
+            "command": f"python benchmarks/{script} " + " ".join(sys.argv[1:])}
+
+
+def write_results(stem: str, rows: list, info: dict, table_text: str) -> None:
+    """benchmarks/results/<stem>.json (info and rows) and <stem>.md (the command, then the table)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "sfm.json").write_text(json.dumps({**info, "rows": rows}, indent=1), encoding="utf-8")
-    (RESULTS / "sfm.md").write_text(f"`{info['command']}`\n\n" + table(rows, info), encoding="utf-8")
-    print(f"wrote {RESULTS / 'sfm.md'} and sfm.json")
+    (RESULTS / f"{stem}.json").write_text(json.dumps({**info, "rows": rows}, indent=1), encoding="utf-8")
+    (RESULTS / f"{stem}.md").write_text(f"`{info['command']}`\n\n" + table_text, encoding="utf-8")
+    print(f"wrote {RESULTS / stem}.md and .json")
 
 
 if __name__ == "__main__":
