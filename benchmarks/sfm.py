@@ -4,8 +4,8 @@
     python benchmarks/sfm.py --sets theater        # one of them
 
 Each set is generated once into --cache (examples/make_synthetic_scene.py --textured
---photos-only: photos/ with masks, truth/ apart; the theater takes ~10 minutes on 2 cores, the
-chapel 75) and posed from its photos alone; the posed cameras are compared with the
+--photos-only: photos/ with masks, truth/ apart; the theater takes ~7 minutes on 2 cores, the
+chapel ~5) and posed from its photos alone; the posed cameras are compared with the
 true ones after a robust similarity alignment (examples/synthetic/pose_errors.py). A photo counts
 as accurate with rotation error under 1 degree and camera-centre error under 1% of the
 building's width. Prints a table and writes benchmarks/results/sfm.md and sfm.json.
@@ -52,7 +52,8 @@ def photo_set(cache: Path, name: str) -> Path:
 def pose_set(folder: Path, workspace: Path) -> float:
     """Seconds `ns-process-data images` takes on the set's photos."""
     command = [sys.executable, "-m", "cpast_dataparser.process_data.command", "images", "--data", str(folder / "photos"),
-               "--output-dir", str(workspace), "--overwrite"]
+               "--output-dir", str(workspace), "--overwrite",
+               "--skip-dense"]  # poses only: dense/ is measured by benchmarks/dense.py
     print(f"posing: ns-process-data {' '.join(command[3:])}", flush=True)
     start = time.time()
     subprocess.run(command, check=True)

@@ -61,6 +61,19 @@ def extraction_options(max_image_size: int, max_num_features: int) -> pycolmap.F
     return options
 
 
+MAX_RATIO = 0.9
+"""SIFT's ratio test (COLMAP: 0.8): on a facade of repeated windows and courses the second-nearest
+descriptor is often the next window, so 0.8 throws right matches away; at 0.9 the mapper poses
+36 of the theater's 40 textured photos instead of 11 (docs/sfm.md)."""
+
+
+def matching_options() -> pycolmap.FeatureMatchingOptions:
+    """COLMAP's matching options (cross check included) but the ratio test at MAX_RATIO."""
+    options = pycolmap.FeatureMatchingOptions()
+    options.sift.max_ratio = MAX_RATIO
+    return options
+
+
 def import_photos(database: Path, photos_folder: Path, photos: List[Photo], camera_model: str, camera_mode) -> None:
     """Cameras and images of the original photos in a new database (their EXIF focal lengths are
     the priors); fails naming a photo COLMAP cannot read."""

@@ -1,5 +1,6 @@
 """Incremental mapping of an archival photo set: COLMAP's mapper, its largest model kept, and
-the photos it posed where their own verified matches disagree taken out again.
+the photos it posed where their own verified matches disagree taken out again, a wrongly joined
+group of them at once.
 
 Repetitive facades (rows of windows, courses of ashlar) give photo pairs whose verified matches
 are consistent but wrong (one window over): COLMAP's mapper can register a photo on them, and
@@ -13,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Dict, List
 
-from cpast_dataparser.process_data.pair_agreement import image_agreement, verified_pairs
+from cpast_dataparser.process_data.pair_agreement import agreeing_groups, image_agreement, verified_pairs
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -22,8 +23,9 @@ MIN_REGISTERED_PHOTOS = 2
 RANDOM_SEED = 0
 """Fixed, so that the same photos give the same model."""
 MIN_AGREEMENT = 0.6
-"""A posed photo whose verified matches to the other posed photos agree with the model less than
-this is dropped: correct poses agree with 80-97% of them, wrong ones with about half."""
+"""A posed photo whose strong verified pairs with the other posed photos agree with the model less
+than this is dropped: on the textured theater correct poses agree with 61-100% of them, wrong
+ones with a quarter to a half (docs/sfm.md)."""
 
 
 def map_photos(database: Path, photos_folder: Path, work_dir: Path, num_photos: int):
@@ -58,9 +60,16 @@ def _options():
 
 
 def drop_disagreeing_photos(model, pairs: List):
-    """`model` without the photos whose verified pairs it explains less than MIN_AGREEMENT
-    (the worst first, one at a time, as one wrong pose lowers its partners' agreement too),
-    bundle-adjusted again if any was dropped."""
+    """`model` without the photos its strong verified pairs contradict: first those outside the
+    largest group of photos that pairs the model agrees with link (a part joined on wrong pairs,
+    such as a wing posed mirrored), then, the worst first, those whose pairs agree less than
+    MIN_AGREEMENT; bundle-adjusted again if any was dropped."""
+    unlinked = _photos_outside_the_largest_group(model, pairs)
+    for name in unlinked:
+        model.deregister_frame(model.find_image_with_name(name).frame_id)
+    if unlinked:
+        print(f"warning: {len(unlinked)} photo(s) not linked to the others by matches the model agrees with, left out: "
+              + ", ".join(sorted(unlinked)), file=sys.stderr)
     dropped: Dict[str, float] = {}
     while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
         agreement = image_agreement(model, pairs)
@@ -72,7 +81,26 @@ def drop_disagreeing_photos(model, pairs: List):
     if dropped:
         print(f"warning: {len(dropped)} photo(s) posed where their verified matches disagree, left out: "
               + ", ".join(f"{name} ({share:.0%} agree)" for name, share in dropped.items()), file=sys.stderr)
+    if unlinked or dropped:
+        _filter_points(model)  # a point left with two close views would go to infinity in the BA
         options = pycolmap.BundleAdjustmentOptions()
         options.print_summary = False
         pycolmap.bundle_adjustment(model, options)
+        _filter_points(model)
     return model
+
+
+def _photos_outside_the_largest_group(model, pairs: List) -> List[str]:
+    """Names of the registered photos outside the largest agreeing group (pair_agreement.py);
+    none when that group is too small to be the model (no strong pairs to judge by)."""
+    groups = agreeing_groups(model, pairs, MIN_AGREEMENT)
+    if not groups or len(groups[0]) < MIN_REGISTERED_PHOTOS:
+        return []
+    return sorted(set().union(*groups[1:]))
+
+
+def _filter_points(model) -> None:
+    """Deletes the observations (and points) the mapper itself would: large reprojection error,
+    behind a camera, too small a triangulation angle (COLMAP's mapper thresholds)."""
+    thresholds = pycolmap.IncrementalMapperOptions()
+    pycolmap.ObservationManager(model).filter_all_points3D(thresholds.filter_max_reproj_error, thresholds.filter_min_tri_angle)

@@ -5,7 +5,7 @@ reprojection errors do not show, as BA fitted it to the few matches it was regis
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict
+from typing import Dict, List, Set, Tuple
 
 import numpy as np
 
@@ -14,13 +14,14 @@ from cpast_studio.utils.pycolmap_import import pycolmap
 AGREEMENT_ERROR_PX = 4.0
 """A verified match agrees with the model when its Sampson error under the model's two cameras
 is below this (COLMAP's geometric verification threshold)."""
-MIN_PAIR_INLIERS = 15
-"""Pairs with fewer verified matches are too weak to judge a pose by (COLMAP's min_num_matches)."""
+MIN_PAIR_INLIERS = 30
+"""Pairs with fewer verified matches are too weak to judge a pose by: with SIFT's looser ratio test
+most weak pairs are wrong (one window over), and a right pose disagrees with them (docs/sfm.md)."""
 
 
 def verified_pairs(database: Path):
-    """[(name 1, name 2, keypoints 1 [n, 2], keypoints 2 [n, 2])] of the pairs with at least
-    MIN_PAIR_INLIERS verified matches: the pixel positions of their inlier matches."""
+    """[(name 1, name 2, keypoints 1 [n, 2], keypoints 2 [n, 2])] of the verified pairs: the pixel
+    positions of their inlier matches."""
     database_handle = pycolmap.Database.open(str(database))
     try:
         names = {image.image_id: image.name for image in database_handle.read_all_images()}
@@ -31,27 +32,56 @@ def verified_pairs(database: Path):
     pairs = []
     for pair_id, geometry in zip(pair_ids, geometries):
         matches = geometry.inlier_matches  # [n, 2] keypoint indices
-        if len(matches) >= MIN_PAIR_INLIERS:
+        if len(matches):
             first, second = pycolmap.pair_id_to_image_pair(pair_id)
             pairs.append((names[first], names[second], keypoints[first][matches[:, 0]], keypoints[second][matches[:, 1]]))
     return pairs
 
 
-def image_agreement(reconstruction, pairs) -> Dict[str, float]:
-    """{name: share of the verified matches between this registered image and the other
-    registered ones that the model's poses and cameras agree with}, weighted by matches; images
-    without such pairs are left out."""
+def pair_agreement(reconstruction, pairs) -> Dict[Tuple[str, str], Tuple[int, int]]:
+    """{(name 1, name 2): (agreeing matches, matches)} of the pairs of at least MIN_PAIR_INLIERS
+    matches between registered images: how many of the pair's verified matches the model's poses
+    and cameras agree with."""
     images = {reconstruction.images[i].name: reconstruction.images[i] for i in reconstruction.reg_image_ids()}
-    agreeing, total = {}, {}
+    counts = {}
     for first, second, points_first, points_second in pairs:
-        if first not in images or second not in images:
-            continue
-        agree = int((_sampson_error_px(reconstruction, images[first], images[second], points_first, points_second)
-                     < AGREEMENT_ERROR_PX).sum())
-        for name in (first, second):
+        if first in images and second in images and len(points_first) >= MIN_PAIR_INLIERS:
+            errors = _sampson_error_px(reconstruction, images[first], images[second], points_first, points_second)
+            counts[(first, second)] = (int((errors < AGREEMENT_ERROR_PX).sum()), len(points_first))
+    return counts
+
+
+def image_agreement(reconstruction, pairs) -> Dict[str, float]:
+    """{name: share of the verified matches of this registered image's strong pairs (pair_agreement)
+    that the model agrees with}; images without such pairs are left out."""
+    agreeing, total = {}, {}
+    for names, (agree, matches) in pair_agreement(reconstruction, pairs).items():
+        for name in names:
             agreeing[name] = agreeing.get(name, 0) + agree
-            total[name] = total.get(name, 0) + len(points_first)
+            total[name] = total.get(name, 0) + matches
     return {name: agreeing[name] / total[name] for name in total}
+
+
+def agreeing_groups(reconstruction, pairs, min_share: float) -> List[Set[str]]:
+    """The registered images in groups linked by strong pairs whose matches the model agrees with
+    (at least min_share of them), largest first; an image without such a pair is a group alone."""
+    links = {reconstruction.images[i].name: set() for i in reconstruction.reg_image_ids()}
+    for (first, second), (agree, matches) in pair_agreement(reconstruction, pairs).items():
+        if agree >= min_share * matches:
+            links[first].add(second)
+            links[second].add(first)
+    groups, grouped = [], set()
+    for start in links:
+        if start in grouped:
+            continue
+        group, frontier = {start}, [start]
+        while frontier:
+            for linked in links[frontier.pop()] - group:
+                group.add(linked)
+                frontier.append(linked)
+        groups.append(group)
+        grouped |= group
+    return sorted(groups, key=len, reverse=True)
 
 
 def _sampson_error_px(reconstruction, first, second, points_first, points_second) -> np.ndarray:

@@ -32,7 +32,7 @@ def reconstruct(photos_folder: Path, photos: List[Photo], work_dir: Path, camera
         features.extract_features(database, sift_folder, photos, masks_folder, camera_model, CAMERA_MODES[camera_mode],
                                   features.extraction_options(max_image_size, max_num_features))
         print("[2/3] matching every pair of photos")
-        pycolmap.match_exhaustive(database, device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(database, matching_options=features.matching_options(), device=pycolmap.Device.cpu)
         print("[3/3] incremental mapping")
         model = mapping.map_photos(database, photos_folder, work_dir, len(photos))
     mapping.report(model, photos, photos_folder)

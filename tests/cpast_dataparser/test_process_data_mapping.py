@@ -1,7 +1,8 @@
 """The checks of ns-process-data's mapping on a small exact model (8 cameras around a box of
 points, the verified matches their exact projections): a photo posed at the wrong place is
-dropped by the agreement of its verified pairs, and the pose errors of the benchmark survive the
-model's own similarity frame and single wrong poses."""
+dropped by the agreement of its strong verified pairs, a group posed wrong as a block by the
+links between groups, weak wrong pairs drop nothing, the points are filtered after a drop; and
+the pose errors of the benchmark survive the model's own similarity frame and single wrong poses."""
 
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from cpast_dataparser.process_data.mapping import drop_disagreeing_photos
-from cpast_dataparser.process_data.pair_agreement import image_agreement
+from cpast_dataparser.process_data.pair_agreement import MIN_PAIR_INLIERS, image_agreement
 from cpast_studio.utils.pycolmap_import import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples"))
@@ -79,6 +80,82 @@ def test_a_photo_posed_at_the_wrong_place_is_dropped(capsys):
     drop_disagreeing_photos(model, pairs)
     assert sorted(model.images[i].name for i in model.reg_image_ids()) == [f"img_{i}.png" for i in range(NUM_VIEWS) if i != 3]
     assert "img_3.png" in capsys.readouterr().err
+
+
+def test_a_group_joined_on_weak_pairs_and_posed_wrong_is_dropped(capsys):
+    """Photos 5-7 match each other strongly but the rest only weakly (below MIN_PAIR_INLIERS), and
+    the model has them turned as a block (a wing posed mirrored): each agrees with its own strong
+    pairs, so only the group check can see it."""
+    rng = np.random.default_rng(4)
+    model, points = exact_model(rng)
+    wing = {"img_5.png", "img_6.png", "img_7.png"}
+    pairs = []
+    for first, second, points_first, points_second in verified_pairs(model, points, rng):
+        keep = MIN_PAIR_INLIERS - 1 if len({first, second} & wing) == 1 else len(points_first)  # weak across the join
+        pairs.append((first, second, points_first[:keep], points_second[:keep]))
+    turn = pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])), np.zeros(3))
+    for name in wing:  # the world turned 90 degrees about the vertical, for these cameras only
+        image = model.find_image_with_name(name)
+        model.frames[image.frame_id].rig_from_world = image.cam_from_world() * turn
+    assert all(share > 0.99 for share in image_agreement(model, pairs).values())
+    drop_disagreeing_photos(model, pairs)
+    assert sorted(model.images[i].name for i in model.reg_image_ids()) == [f"img_{i}.png" for i in range(5)]
+    assert "3 photo(s) not linked" in capsys.readouterr().err
+
+
+def add_points(model, points: np.ndarray, seen_by: list) -> list:
+    """Ids of points [n, 3] added to `model`: point i observed by the images seen_by[i] ({name:
+    pixel offset}) at its projection plus that offset. An image's observations are set once."""
+    observations = {}  # name: [(point index, pixel [2])]
+    for index, offsets in enumerate(seen_by):
+        for name, offset in offsets.items():
+            observations.setdefault(name, []).append((index, project(model, name, points[index:index + 1])[0] + offset))
+    tracks = [pycolmap.Track() for _ in points]
+    for name, seen in observations.items():
+        image = model.find_image_with_name(name)
+        image.points2D = pycolmap.Point2DList([pycolmap.Point2D(pixel) for _, pixel in seen])
+        for point2D_index, (index, _) in enumerate(seen):
+            tracks[index].add_element(image.image_id, point2D_index)
+    return [model.add_point3D(xyz, track) for xyz, track in zip(points, tracks)]
+
+
+def test_after_a_drop_the_observations_the_model_no_longer_explains_are_deleted():
+    rng = np.random.default_rng(3)
+    model, points = exact_model(rng)
+    everyone = {f"img_{i}.png": 0.0 for i in range(NUM_VIEWS)}
+    one_off = {"img_0.png": 60.0, "img_1.png": 0.0, "img_2.png": 0.0}  # one observation 60 px off
+    ids = add_points(model, points[:51], [everyone] * 50 + [one_off])
+    pairs = verified_pairs(model, points, rng)
+    rotate_pose(model, "img_3.png", 5.0)
+    drop_disagreeing_photos(model, pairs)
+    assert model.find_image_with_name("img_3.png").frame_id not in model.reg_frame_ids()
+    assert model.points3D[ids[-1]].track.length() == 2  # the observation 60 px off is deleted, as COLMAP's mapper does
+    assert all(model.points3D[i].track.length() == NUM_VIEWS - 1 for i in ids[:-1])
+    assert model.compute_mean_reprojection_error() < 1.0
+
+
+def test_weak_wrong_pairs_do_not_drop_a_right_photo(capsys, monkeypatch):
+    """SIFT's loose ratio test verifies many weak wrong pairs (one window over): here img_3 has
+    right pairs of 60 matches with its neighbours and wrong ones just under MIN_PAIR_INLIERS with
+    the far photos. The check judges by the strong pairs, so the right pose stays."""
+    rng = np.random.default_rng(2)
+    model, points = exact_model(rng)
+    pairs = []
+    for first, second, points_first, points_second in verified_pairs(model, points, rng):
+        if "img_3.png" not in (first, second):
+            pairs.append((first, second, points_first, points_second))
+        elif {first, second} & {"img_2.png", "img_4.png"}:
+            pairs.append((first, second, points_first[:60], points_second[:60]))
+        else:  # matches to points one "course" (0.7 units) higher
+            other = second if first == "img_3.png" else first
+            shown = points[rng.choice(len(points), MIN_PAIR_INLIERS - 1, replace=False)]
+            pairs.append(("img_3.png", other, project(model, "img_3.png", shown),
+                          project(model, other, shown + np.array([0.0, 0.0, 0.7]))))
+    assert image_agreement(model, pairs)["img_3.png"] > 0.99
+    drop_disagreeing_photos(model, pairs)
+    assert model.num_reg_images() == NUM_VIEWS and "disagree" not in capsys.readouterr().err
+    monkeypatch.setattr("cpast_dataparser.process_data.pair_agreement.MIN_PAIR_INLIERS", 1)
+    assert image_agreement(model, pairs)["img_3.png"] < 0.5  # the weak pairs are wrong: counted, they would drop it
 
 
 def test_pose_errors_after_a_similarity_and_with_a_wrong_pose():
