@@ -63,8 +63,9 @@ def extraction_options(max_image_size: int, max_num_features: int) -> pycolmap.F
 
 MAX_RATIO = 0.9
 """SIFT's ratio test (COLMAP: 0.8): on a facade of repeated windows and courses the second-nearest
-descriptor is often the next window, so 0.8 throws right matches away; at 0.9 the mapper poses
-36 of the theater's 40 textured photos instead of 11 (docs/sfm.md)."""
+descriptor is often the next window, so 0.8 throws right matches away; at 0.9 the mapper's models
+hold 35-37 of the theater's 40 textured photos instead of 11, wrong groups included that
+mapping.py's checks take out (docs/sfm.md)."""
 
 
 def matching_options() -> pycolmap.FeatureMatchingOptions:

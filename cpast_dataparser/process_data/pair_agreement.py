@@ -1,6 +1,7 @@
-"""How well a model explains the photo pairs matching verified: the check that catches a photo
-posed at the wrong place (a mirrored or shifted view of a repetitive facade), which its own
-reprojection errors do not show, as BA fitted it to the few matches it was registered with."""
+"""How well a model explains the photo pairs matching verified: the checks that catch a photo
+posed at the wrong place (a mirrored or shifted view of a repetitive facade), or a group of them
+posed wrong as a block, which their own reprojection errors do not show, as BA fitted them to
+the matches they were registered with."""
 
 from __future__ import annotations
 
