@@ -18,9 +18,9 @@ DEMO = REPO / "examples" / "theater"
 SCRIPTS = Path(sys.executable).parent
 
 
-def run_script(name, *args, check=True):
+def run_script(name, *args, check=True, cwd=REPO):
     result = subprocess.run(
-        [str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True, cwd=REPO, timeout=600,
+        [str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=600,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
     if check and result.returncode != 0:
@@ -30,7 +30,7 @@ def run_script(name, *args, check=True):
 
 def train(output_dir, timestamp, steps, *extra):
     run_script(
-        "ns-train", "neus-w-fast", "--data", DEMO, "--output-dir", output_dir, "--experiment-name", "demo",
+        "ns-train", "neus-w-fast", "--data", DEMO.relative_to(REPO), "--output-dir", output_dir, "--experiment-name", "demo",
         "--timestamp", timestamp, "--max-num-iterations", steps, "--vis", "none", "--machine.device-type", "cpu",
         "--pipeline.datamanager.train-num-rays-per-batch", 64, "--steps-per-save", 2, "--mesh-resolution", 32,
         "--steps-per-eval-batch", 0, "--steps-per-log", 1, *extra,
@@ -60,7 +60,9 @@ def test_train_writes_the_run_layout(short_run):
 
 def test_extract_mesh_is_colored_and_in_the_colmap_frame(short_run, tmp_path):
     output = tmp_path / "mesh.ply"
-    run_script("ns-extract-mesh", "--load-config", short_run / "config.yml", "--output-path", output, "--resolution", 48)
+    # From another folder than the one ns-train ran in, which was given the data folder relative to it.
+    run_script("ns-extract-mesh", "--load-config", short_run / "config.yml", "--output-path", output, "--resolution", 48,
+               cwd=tmp_path)
     mesh = trimesh.load(output, process=False)
     assert mesh.is_watertight
     colors = np.asarray(mesh.visual.vertex_colors)

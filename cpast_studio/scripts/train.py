@@ -15,9 +15,10 @@ def prepare_config(config: TrainerConfig) -> TrainerConfig:
     dataparser = config.pipeline.datamanager.dataparser
     if config.data is not None:
         dataparser.data = config.data
-    config.data = Path(dataparser.data)
-    if not config.data.is_dir():
-        raise CpastUserError(f"{config.data}: data folder not found")
+    if not Path(dataparser.data).is_dir():
+        raise CpastUserError(f"{dataparser.data}: data folder not found")
+    # Absolute in the run's config.yml, so that ns-extract-mesh, ns-render and --resume find it from any folder.
+    dataparser.data = config.data = Path(dataparser.data).resolve()
     if config.machine.num_devices < 1:
         raise CpastUserError(f"--machine.num-devices must be at least 1, got {config.machine.num_devices}")
     for group in config.optimizers.values():
