@@ -69,7 +69,7 @@ def drop_disagreeing_photos(model, pairs: List):
         model.deregister_frame(model.find_image_with_name(name).frame_id)
     if unlinked:
         print(f"warning: {len(unlinked)} photo(s) not linked to the others by matches the model agrees with, left out: "
-              + ", ".join(sorted(unlinked)), file=sys.stderr)
+              + ", ".join(unlinked), file=sys.stderr)
     dropped: Dict[str, float] = {}
     while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
         agreement = image_agreement(model, pairs)
