@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Dict, List
 
-from cpast_dataparser.process_data.pair_agreement import agreeing_groups, image_agreement, verified_pairs
+from cpast_dataparser.process_data.pair_agreement import agreeing_groups, pair_agreement, shares_by_image, verified_pairs
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -71,13 +71,15 @@ def drop_disagreeing_photos(model, pairs: List):
         print(f"warning: {len(unlinked)} photo(s) not linked to the others by matches the model agrees with, left out: "
               + ", ".join(unlinked), file=sys.stderr)
     dropped: Dict[str, float] = {}
+    counts = pair_agreement(model, pairs)  # no BA inside the loop: a pair's count stays what it is
     while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
-        agreement = image_agreement(model, pairs)
+        agreement = shares_by_image(counts)
         worst = min(agreement, key=agreement.get, default=None)
         if worst is None or agreement[worst] >= MIN_AGREEMENT:
             break
         dropped[worst] = agreement[worst]
         model.deregister_frame(model.find_image_with_name(worst).frame_id)
+        counts = {names: count for names, count in counts.items() if worst not in names}
     if dropped:
         print(f"warning: {len(dropped)} photo(s) posed where their verified matches disagree, left out: "
               + ", ".join(f"{name} ({share:.0%} agree)" for name, share in dropped.items()), file=sys.stderr)

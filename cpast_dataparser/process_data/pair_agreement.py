@@ -55,8 +55,13 @@ def pair_agreement(reconstruction, pairs) -> Dict[Tuple[str, str], Tuple[int, in
 def image_agreement(reconstruction, pairs) -> Dict[str, float]:
     """{name: share of the verified matches of this registered image's strong pairs (pair_agreement)
     that the model agrees with}; images without such pairs are left out."""
+    return shares_by_image(pair_agreement(reconstruction, pairs))
+
+
+def shares_by_image(counts: Dict[Tuple[str, str], Tuple[int, int]]) -> Dict[str, float]:
+    """image_agreement from pair_agreement's counts."""
     agreeing, total = {}, {}
-    for names, (agree, matches) in pair_agreement(reconstruction, pairs).items():
+    for names, (agree, matches) in counts.items():
         for name in names:
             agreeing[name] = agreeing.get(name, 0) + agree
             total[name] = total.get(name, 0) + matches
