@@ -26,6 +26,15 @@ def neus_optimizers(lr: float, max_steps: int, warm_up_end: int, groups=("fields
     }
 
 
+def camera_optimizer_group(lr: float, max_steps: int, warm_up_end: int) -> dict:
+    """Adam for the pose corrections (used with --pipeline.model.camera-optimizer.mode SO3xR3), warmed up
+    for longer than the fields: a pose gradient means something only once a surface is there."""
+    return {
+        "optimizer": AdamOptimizerConfig(lr=lr),
+        "scheduler": CosineDecaySchedulerConfig(warm_up_end=warm_up_end, max_steps=max_steps),
+    }
+
+
 def neus_w_trainer_config(method_name: str = "neus-w", faster_method: str = "neus-w-fast") -> TrainerConfig:
     """The paper's sizes: 8 x 512 SDF MLP, 4 x 256 color MLP, 2048 rays, 100k steps (GPU)."""
     max_steps = 100_000
@@ -41,7 +50,10 @@ def neus_w_trainer_config(method_name: str = "neus-w", faster_method: str = "neu
             ),
             model=NeuSWModelConfig(sdf_field=SDFFieldConfig(), occupancy_grid=True),
         ),
-        optimizers=neus_optimizers(lr=5e-4, max_steps=max_steps, warm_up_end=5000),
+        optimizers={
+            **neus_optimizers(lr=5e-4, max_steps=max_steps, warm_up_end=5000),
+            "camera_opt": camera_optimizer_group(lr=6e-4, max_steps=max_steps, warm_up_end=10_000),  # nerfstudio's lr
+        },
     )
 
 
@@ -90,7 +102,11 @@ def neus_w_fast_trainer_config(method_name: str = "neus-w-fast", max_steps: int 
                 eval_num_rays_per_chunk=2048,
             ),
         ),
-        optimizers=neus_optimizers(lr=1e-2, max_steps=max_steps, warm_up_end=50),
+        optimizers={
+            **neus_optimizers(lr=1e-2, max_steps=max_steps, warm_up_end=50),
+            # A degree is 0.017 rad: at 1e-3 a step, a few hundred steps cover the SfM poses' errors.
+            "camera_opt": camera_optimizer_group(lr=1e-3, max_steps=max_steps, warm_up_end=max_steps // 6),
+        },
     )
 
 
@@ -106,9 +122,7 @@ def neus_facto_trainer_config(method_name: str = "neus-facto") -> TrainerConfig:
     config = neus_w_fast_trainer_config(method_name)
     model = config.pipeline.model
     model.sampler, model.num_proposal_samples, model.num_samples = "proposal", (64, 32), 32
-    config.optimizers = neus_optimizers(
-        lr=1e-2, max_steps=config.max_num_iterations, warm_up_end=50, groups=("fields", "field_background", "proposal_networks")
-    )
+    config.optimizers.update(neus_optimizers(lr=1e-2, max_steps=config.max_num_iterations, warm_up_end=50, groups=("proposal_networks",)))
     return config
 
 

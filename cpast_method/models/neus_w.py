@@ -45,6 +45,9 @@ class NeuSWModel(Model):
     def populate_modules(self) -> None:
         config = self.config
         self.field = SDFField(config.sdf_field, num_images=self.num_train_data)
+        self.camera_optimizer = config.camera_optimizer.setup(
+            num_cameras=self.num_train_data, camera_to_worlds=self.metadata.get(MetadataKey.CAMERA_TO_WORLDS)
+        )
         self.sampler = NeuSSampler(config.num_samples, config.num_importance, config.num_upsample_steps)
         self.proposal_sampler: Optional[ProposalSampler] = None
         if config.sampler == "proposal":
@@ -111,6 +114,8 @@ class NeuSWModel(Model):
             groups["field_background"] = list(self.background.parameters())
         if self.proposal_sampler is not None:
             groups["proposal_networks"] = list(self.proposal_sampler.parameters())
+        if self.camera_optimizer.enabled:
+            groups["camera_opt"] = list(self.camera_optimizer.parameters())
         return groups
 
     def get_training_callbacks(self, attributes: TrainingCallbackAttributes) -> List[TrainingCallback]:
@@ -152,6 +157,8 @@ class NeuSWModel(Model):
         return ray_bundle.samples_between(z_vals[..., None], z_vals[..., None] + deltas), []
 
     def get_outputs(self, ray_bundle: RayBundle) -> Dict[str, Tensor]:
+        if self.training:  # rendering (eval photos, viewer) keeps the given poses, as nerfstudio's
+            ray_bundle = self.camera_optimizer.apply_to_raybundle(ray_bundle)
         nears, fars = self.scene_box.near_far_in_sphere(ray_bundle.origins, ray_bundle.directions)
         ray_samples, proposal_levels = self._sample(ray_bundle, nears, fars)
         outputs = self._render_foreground(ray_samples, self._appearance_indices(ray_bundle))
@@ -220,6 +227,8 @@ class NeuSWModel(Model):
             losses["geometry_loss"] = self.geometry_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
         if self.training and self.free_space_loss is not None:
             losses["free_space_loss"] = self.free_space_loss(self.field.sdf, batch[BatchKey.IMAGE_INDEX])
+        if self.training:
+            losses.update(self.camera_optimizer.get_loss_dict())
         return losses
 
     def get_image_metrics_and_images(self, outputs, batch) -> Tuple[Dict[str, float], Dict[str, Tensor]]:

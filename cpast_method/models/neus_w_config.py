@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Literal, Tuple
 
 from cpast_method.fields.sdf_field_config import SDFFieldConfig
+from cpast_studio.cameras.camera_optimizer import CameraOptimizerConfig
 from cpast_studio.configs.base_config import Target
 from cpast_studio.models.base_model_config import ModelConfig
 
@@ -18,6 +19,8 @@ class NeuSWModelConfig(ModelConfig):
     _target: Target = "cpast_method.models.neus_w:NeuSWModel"
     sdf_field: SDFFieldConfig = field(default_factory=SDFFieldConfig)
     """The foreground SDF + color field."""
+    camera_optimizer: CameraOptimizerConfig = field(default_factory=CameraOptimizerConfig)
+    """Refinement of the training photos' poses while training (off: poses as given)."""
     sampler: Literal["neus", "proposal"] = "neus"
     """'neus': NeuS's SDF-guided up-sampling; 'proposal': density proposal networks (neus-facto, as SDFStudio)."""
     num_proposal_samples: Tuple[int, ...] = (64, 32)

@@ -22,7 +22,11 @@ class SceneBox:
         Rays that miss the sphere get near = far at the closest approach."""
         closest = -(origins * directions).sum(-1, keepdim=True)  # distance to closest point
         squared_distance = (origins * origins).sum(-1, keepdim=True) - closest**2
-        half_chord = torch.sqrt(torch.clamp(self.sphere_radius**2 - squared_distance, min=0.0))
+        chord_squared = self.sphere_radius**2 - squared_distance
+        hits = chord_squared > 0
+        # sqrt only where the ray enters: sqrt'(0) is infinite, and a tangent ray (chord 0 in float32)
+        # would give the camera optimizer, which differentiates this, a NaN
+        half_chord = torch.where(hits, torch.sqrt(torch.where(hits, chord_squared, 1.0)), 0.0)
         nears = torch.clamp(closest - half_chord, min=min_near)
         fars = torch.clamp(closest + half_chord, min=min_near + 1e-4)
         return nears, fars

@@ -160,3 +160,28 @@ def test_the_host_read_finder_sees_item_and_masks():
         float(values.sum())
         values[values > 0].sum()
     assert sorted(op for op, _ in reads.places) == ["_local_scalar_dense", "index"]
+
+
+@pytest.mark.parametrize("method", SDF_METHODS + ["cpast-fast"])
+def test_camera_optimizer_refines_training_poses_by_flags_alone(method):
+    poses = torch.eye(3, 4).repeat(2, 1, 1)
+    metadata = {**_metadata(), MetadataKey.CAMERA_TO_WORLDS: poses}
+    assert "camera_opt" not in _model_from_flags(method, [], metadata).get_param_groups()  # off unless asked
+    model = _model_from_flags(method, ["--pipeline.model.camera-optimizer.mode", "SO3xR3",
+                                       "--pipeline.model.camera-optimizer.optimize-focal"], metadata)
+    camera_parameters = model.get_param_groups()["camera_opt"]
+    assert {tuple(p.shape) for p in camera_parameters} == {(2, 6), (2,)}
+    assert "camera_opt" in discover_methods()[method].config.optimizers  # a flag is enough: its optimizer is there
+    losses = _losses(model)
+    assert "camera_opt_regularizer" in losses
+    gradient = torch.autograd.grad(losses["rgb_loss"], model.camera_optimizer.pose_adjustment)[0]
+    assert gradient.abs().sum() > 0  # the photometric loss reaches the poses
+    with torch.no_grad():
+        model.camera_optimizer.pose_adjustment[:, 3:] = 0.3
+    rays = RayBundle(torch.tensor([[0.0, 0.0, -2.0]]), torch.tensor([[0.0, 0.0, 1.0]]), torch.zeros(1, 1, dtype=torch.long))
+    model.eval()  # rendering keeps the given poses (eval photos have no correction)
+    with torch.no_grad():
+        rendered = model(rays)["depth"]
+    model.camera_optimizer.enabled = False
+    with torch.no_grad():
+        assert torch.equal(model(rays)["depth"], rendered)
