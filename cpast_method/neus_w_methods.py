@@ -15,24 +15,17 @@ from cpast_studio.pipelines.base_pipeline_config import VanillaPipelineConfig
 from cpast_studio.plugins.registry import MethodSpecification
 
 
-def neus_optimizers(lr: float, max_steps: int, warm_up_end: int, groups=("fields", "field_background")) -> dict:
-    """Adam with NeuS's warm-up + cosine schedule for each parameter group."""
-    return {
-        group: {
-            "optimizer": AdamOptimizerConfig(lr=lr),
-            "scheduler": CosineDecaySchedulerConfig(warm_up_end=warm_up_end, max_steps=max_steps),
-        }
-        for group in groups
-    }
-
-
-def camera_optimizer_group(lr: float, max_steps: int, warm_up_end: int) -> dict:
-    """Adam for the pose corrections (used with --pipeline.model.camera-optimizer.mode SO3xR3), warmed up
-    for longer than the fields: a pose gradient means something only once a surface is there."""
+def adam_with_warm_up(lr: float, max_steps: int, warm_up_end: int) -> dict:
+    """Adam with NeuS's warm-up + cosine schedule: one parameter group's optimizer."""
     return {
         "optimizer": AdamOptimizerConfig(lr=lr),
         "scheduler": CosineDecaySchedulerConfig(warm_up_end=warm_up_end, max_steps=max_steps),
     }
+
+
+def neus_optimizers(lr: float, max_steps: int, warm_up_end: int, groups=("fields", "field_background")) -> dict:
+    """adam_with_warm_up for each parameter group."""
+    return {group: adam_with_warm_up(lr, max_steps, warm_up_end) for group in groups}
 
 
 def neus_w_trainer_config(method_name: str = "neus-w", faster_method: str = "neus-w-fast") -> TrainerConfig:
@@ -52,7 +45,9 @@ def neus_w_trainer_config(method_name: str = "neus-w", faster_method: str = "neu
         ),
         optimizers={
             **neus_optimizers(lr=5e-4, max_steps=max_steps, warm_up_end=5000),
-            "camera_opt": camera_optimizer_group(lr=6e-4, max_steps=max_steps, warm_up_end=10_000),  # nerfstudio's lr
+            # Pose corrections (--pipeline.model.camera-optimizer.mode SO3xR3) at nerfstudio's lr, warmed up
+            # longer than the fields: a pose gradient means something only once a surface is there.
+            "camera_opt": adam_with_warm_up(lr=6e-4, max_steps=max_steps, warm_up_end=10_000),
         },
     )
 
@@ -105,7 +100,7 @@ def neus_w_fast_trainer_config(method_name: str = "neus-w-fast", max_steps: int 
         optimizers={
             **neus_optimizers(lr=1e-2, max_steps=max_steps, warm_up_end=50),
             # A degree is 0.017 rad: at 1e-3 a step, a few hundred steps cover the SfM poses' errors.
-            "camera_opt": camera_optimizer_group(lr=1e-3, max_steps=max_steps, warm_up_end=max_steps // 6),
+            "camera_opt": adam_with_warm_up(lr=1e-3, max_steps=max_steps, warm_up_end=max_steps // 6),
         },
     )
 

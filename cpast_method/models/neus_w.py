@@ -92,7 +92,7 @@ class NeuSWModel(Model):
             raise CpastUserError("--pipeline.model.free-space-loss-mult needs --pipeline.model.geometry-loss sparse or dense: "
                                  "it carves space in front of those points")
         return FreeSpaceSDFLoss(
-            self._point_cloud(self.config.geometry_loss), self.metadata[MetadataKey.CAMERA_CENTERS], self.scene_box,
+            self._point_cloud(self.config.geometry_loss), self.metadata[MetadataKey.CAMERA_TO_WORLDS][:, :, 3], self.scene_box,
             self.config.free_space_loss_mult, self.config.free_space_loss_num_samples, self.config.free_space_loss_margin,
             self.config.geometry_loss_points_from,
         )

@@ -21,8 +21,7 @@ class VanillaPipeline(nn.Module):
         self._model = config.model.setup(
             scene_box=outputs.scene_box,
             num_train_data=len(outputs.image_filenames),
-            metadata={MetadataKey.CAMERA_CENTERS: outputs.cameras.camera_to_worlds[:, :, 3],
-                      MetadataKey.CAMERA_TO_WORLDS: outputs.cameras.camera_to_worlds, **outputs.metadata},
+            metadata={MetadataKey.CAMERA_TO_WORLDS: outputs.cameras.camera_to_worlds, **outputs.metadata},
         )
         self._model.to(device)
 

@@ -68,8 +68,9 @@ def _model_from_flags(method, flags, metadata):
 
 def _metadata():
     cloud = VisiblePointCloud.from_lists(torch.rand(20, 3).numpy() - 0.5, torch.zeros(20, 3, dtype=torch.uint8).numpy(), [range(10), range(10, 20)])
-    cameras = torch.tensor([[0.0, 0.0, -2.0], [0.0, 0.0, 2.0]])
-    return {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud, MetadataKey.CAMERA_CENTERS: cameras}
+    cameras = torch.eye(3, 4).repeat(2, 1, 1)
+    cameras[:, 2, 3] = torch.tensor([-2.0, 2.0])  # centres (0, 0, -2) and (0, 0, 2)
+    return {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud, MetadataKey.CAMERA_TO_WORLDS: cameras}
 
 
 def _losses(model):
@@ -111,7 +112,7 @@ def test_free_space_loss_without_a_geometry_loss_is_a_clear_error():
 def test_dense_geometry_loss_without_dense_points_falls_back_to_the_sparse_points_with_a_warning(capsys):
     sparse = _metadata()[MetadataKey.SPARSE_POINTS]
     metadata = {MetadataKey.SPARSE_POINTS: sparse, MetadataKey.DENSE_POINTS_PATH: "theater/dense/fused.ply",
-                MetadataKey.CAMERA_CENTERS: _metadata()[MetadataKey.CAMERA_CENTERS]}
+                MetadataKey.CAMERA_TO_WORLDS: _metadata()[MetadataKey.CAMERA_TO_WORLDS]}
     model = _model_from_flags("cpast-fast", [], metadata)
     assert model.config.geometry_loss == "dense" and model.geometry_loss.points is sparse
     assert model.free_space_loss.positions is sparse.positions  # it carves in front of the same points
@@ -164,8 +165,7 @@ def test_the_host_read_finder_sees_item_and_masks():
 
 @pytest.mark.parametrize("method", SDF_METHODS + ["cpast-fast"])
 def test_camera_optimizer_refines_training_poses_by_flags_alone(method):
-    poses = torch.eye(3, 4).repeat(2, 1, 1)
-    metadata = {**_metadata(), MetadataKey.CAMERA_TO_WORLDS: poses}
+    metadata = _metadata()
     assert "camera_opt" not in _model_from_flags(method, [], metadata).get_param_groups()  # off unless asked
     model = _model_from_flags(method, ["--pipeline.model.camera-optimizer.mode", "SO3xR3",
                                        "--pipeline.model.camera-optimizer.optimize-focal"], metadata)

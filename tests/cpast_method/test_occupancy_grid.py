@@ -108,8 +108,9 @@ def sphere_model():
     generator = torch.Generator().manual_seed(1)
     points = torch.nn.functional.normalize(torch.randn(50, 3, generator=generator), dim=-1) * 0.5
     cloud = VisiblePointCloud.from_lists(points.numpy(), torch.zeros(50, 3, dtype=torch.uint8).numpy(), [range(50)])
-    cameras = torch.tensor([[0.0, 0.0, -2.0]])  # what the pipeline adds for the free-space loss
-    metadata = {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud, MetadataKey.CAMERA_CENTERS: cameras}
+    cameras = torch.eye(3, 4)[None].clone()  # what the pipeline adds, for the free-space loss: a camera at (0, 0, -2)
+    cameras[0, 2, 3] = -2.0
+    metadata = {MetadataKey.DENSE_POINTS: cloud, MetadataKey.SPARSE_POINTS: cloud, MetadataKey.CAMERA_TO_WORLDS: cameras}
     return config.setup(scene_box=SceneBox(torch.tensor([[-1.0] * 3, [1.0] * 3])), num_train_data=1, metadata=metadata).eval()
 
 

@@ -27,8 +27,7 @@ class MetadataKey:
     DENSE_POINTS = "dense_points"  # VisiblePointCloud from fused.ply + fused.ply.vis
     DENSE_POINTS_PATH = "dense_points_path"  # Path where the dense points are (or were looked for)
     SPARSE_POINTS = "sparse_points"  # VisiblePointCloud from points3D and their tracks
-    CAMERA_CENTERS = "camera_centers"  # float [num_images, 3]: where each photo was taken (added by the pipeline)
-    CAMERA_TO_WORLDS = "camera_to_worlds"  # float [num_images, 3, 4]: the training poses (added by the pipeline)
+    CAMERA_TO_WORLDS = "camera_to_worlds"  # float [num_images, 3, 4]: the training poses, centres in [:, :, 3] (added by the pipeline)
     IMAGE_SELECTION = "image_selection"  # JSON-ready dict: which photos train, evaluate, count as gray (dataparser_images.json)
 
 
