@@ -10,7 +10,7 @@ from torch import Tensor, nn
 
 from cpast_method.fields.background_field import BackgroundField, background_distances
 from cpast_method.fields.sdf_field import SDFField
-from cpast_method.losses.color_loss import color_loss
+from cpast_method.losses.color_loss import color_loss, relative_chroma_loss
 from cpast_method.losses.eikonal_loss import eikonal_loss
 from cpast_method.losses.free_space_loss import FreeSpaceSDFLoss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
@@ -219,6 +219,9 @@ class NeuSWModel(Model):
         losses = {
             "rgb_loss": color_loss(self.config.color_loss, outputs[OutputKey.RGB], batch[BatchKey.IMAGE], batch[BatchKey.IS_GRAY]),
         }
+        if self.config.chroma_loss_mult > 0:
+            losses["chroma_loss"] = self.config.chroma_loss_mult * relative_chroma_loss(
+                outputs[OutputKey.RGB], batch[BatchKey.IMAGE], batch[BatchKey.IS_GRAY])
         if self.training and self.config.eikonal_loss_mult > 0:
             losses["eikonal_loss"] = self.config.eikonal_loss_mult * eikonal_loss(outputs[OutputKey.GRADIENTS])
         if OutputKey.INTERLEVEL_LOSS in outputs:

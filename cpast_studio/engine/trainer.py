@@ -42,6 +42,15 @@ def seed_everything(seed: int, deterministic: bool) -> None:
     torch._C._set_deterministic_algorithms(deterministic, warn_only=True)
 
 
+def non_finite_gradients(parameters, device: torch.device) -> torch.Tensor:
+    """1.0 (a device scalar, nothing read back) when a gradient holds a NaN or an infinity: a
+    finite loss can have them (a ray tangent to a sphere once gave an infinite one)."""
+    gradients = [parameter.grad for parameter in parameters if parameter.grad is not None]
+    if not gradients:
+        return torch.zeros((), device=device)
+    return (~torch.isfinite(torch.nn.utils.get_total_norm(gradients))).float()
+
+
 class Trainer:
     def __init__(self, config: TrainerConfig):
         self.started = time.perf_counter()  # the time budget counts the data loading too
@@ -130,8 +139,8 @@ class Trainer:
 
     def train_iteration(self, step: int) -> Dict[str, torch.Tensor]:
         """One optimizer step, queued without reading anything back from the device. Returns the
-        losses and metrics as device scalars, and "skipped": 1.0 when the loss was NaN or
-        infinite; then no weight changed (the optimizers skip the update on the device)."""
+        losses and metrics as device scalars, and "skipped": 1.0 when the loss or a gradient was
+        NaN or infinite; then no weight changed (the optimizers skip the update on the device)."""
         for callback in self.callbacks:
             callback.run_callback_at_location(step, TrainingCallbackLocation.BEFORE_TRAIN_ITERATION)
         self.optimizers.zero_grad_all()
@@ -147,6 +156,8 @@ class Trainer:
         logged_loss = total_loss.detach()
         if self.world_size > 1:  # a NaN on any replica: all of them skip the step together
             skipped, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
+        if not self.grad_scaler.is_enabled():  # (the scaler checks the gradients itself)
+            skipped = torch.maximum(skipped, non_finite_gradients(self.pipeline.parameters(), skipped.device))
         self.optimizers.optimizer_step_all(skipped, self.grad_scaler if self.grad_scaler.is_enabled() else None)
         if self.grad_scaler.is_enabled():
             self.grad_scaler.update()

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from cpast_method.losses.color_loss import color_appearance_loss, color_loss, luminance, rgb_loss
+from cpast_method.fields.color_heads import LuminanceChromaHead
+from cpast_method.losses.color_loss import color_appearance_loss, color_loss, luminance, relative_chroma_loss, rgb_loss
 from cpast_method.losses.eikonal_loss import eikonal_loss
 from cpast_method.losses.geometry_loss import PointCloudSDFLoss
 from cpast_studio.data.point_cloud import VisiblePointCloud
@@ -36,6 +37,31 @@ def test_color_loss_mode_switch_and_gray_term():
     gray_term = 0.5 * (0.3 - 0.5) ** 2
     assert color_loss("luminance", rendered, target, is_gray).item() == pytest.approx(gray_term / 2)
     assert color_loss("rgb", rendered, target, is_gray).item() == pytest.approx(0.5 * 3 * 0.2**2 / 2)
+
+
+def test_relative_chroma_loss_weighs_a_dark_surfaces_hue_as_a_bright_ones():
+    slate_hue, warm_hue = torch.tensor([0.95, 1.0, 1.12]), torch.tensor([1.12, 1.0, 0.8])  # rgb at luminance ~1
+    slate_hue, warm_hue = slate_hue / luminance(slate_hue), warm_hue / luminance(warm_hue)
+    is_color = torch.tensor([False])
+    for brightness in (0.1, 0.8):  # the photo shows slate; the rendering took the warm stone's hue
+        target, rendered = (brightness * slate_hue)[None], (brightness * warm_hue)[None]
+        expected = ((warm_hue - slate_hue) ** 2).sum().item()
+        assert relative_chroma_loss(rendered, target, is_color).item() == pytest.approx(expected, rel=1e-5)
+    # the RGB error of the same hue error is 64x smaller on the surface 8x darker
+    dark = color_appearance_loss((0.1 * warm_hue)[None], (0.1 * slate_hue)[None], is_color)
+    bright = color_appearance_loss((0.8 * warm_hue)[None], (0.8 * slate_hue)[None], is_color)
+    assert (bright / dark).item() == pytest.approx(64.0, rel=1e-4)
+    # exposure is not hue; gray rays and rays too dark to have a hue add nothing
+    assert relative_chroma_loss((0.3 * slate_hue)[None], (0.7 * slate_hue)[None], is_color).item() == pytest.approx(0.0, abs=1e-10)
+    assert relative_chroma_loss((0.5 * warm_hue)[None], (0.5 * slate_hue)[None], torch.tensor([True])).item() == 0.0
+    assert relative_chroma_loss((0.01 * warm_hue)[None], (0.01 * slate_hue)[None], is_color).item() == 0.0
+
+
+def test_relative_chroma_loss_trains_the_chroma_of_the_luminance_chroma_head_alone():
+    raw = torch.tensor([[0.3, 0.2, -0.1]], requires_grad=True)  # luminance logit, chroma (a, b)
+    target = torch.tensor([[0.05, 0.10, 0.06]])  # a dark, greenish pixel
+    relative_chroma_loss(LuminanceChromaHead()(raw), target, torch.tensor([False])).backward()
+    assert raw.grad[0, 0].item() == pytest.approx(0.0, abs=1e-5) and raw.grad[0, 1:].abs().min() > 1e-3
 
 
 def test_eikonal_loss_is_zero_for_unit_gradients():

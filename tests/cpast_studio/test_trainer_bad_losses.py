@@ -1,4 +1,4 @@
-"""A NaN or infinite loss skips its step; repeated ones stop training and keep the last good checkpoint."""
+"""A NaN or infinite loss or gradient skips its step; repeated ones stop training and keep the last good checkpoint."""
 
 import copy
 import json
@@ -65,6 +65,23 @@ def test_a_nan_loss_skips_the_step_without_touching_the_weights(tmp_path):
     trainer.train()
     logged = [json.loads(line)["step"] for line in (trainer.base_dir / "metrics.jsonl").read_text().splitlines()]
     assert logged == [0, 2, 3]
+
+
+def test_a_finite_loss_with_a_nan_gradient_skips_the_step_too(tmp_path):
+    trainer = tiny_trainer(tmp_path, steps=2)
+    get_loss = trainer.pipeline.get_train_loss_dict
+    some_weight = next(trainer.pipeline.parameters())
+
+    def get_train_loss_dict(step):  # sqrt(0) is 0, its derivative infinite: 0 x inf is a NaN gradient
+        outputs, losses, metrics = get_loss(step)
+        return outputs, {**losses, "tangent": torch.sqrt(0.0 * some_weight.sum())}, metrics
+
+    trainer.pipeline.get_train_loss_dict = get_train_loss_dict
+    before = parameters(trainer)
+    values = trainer.train_iteration(0)
+    assert torch.isfinite(values["loss"]) and values["skipped"].item() == 1.0
+    after = parameters(trainer)
+    assert all(torch.equal(before[name], after[name]) for name in before)
 
 
 def test_repeated_nan_losses_stop_training_and_keep_the_last_good_checkpoint(tmp_path):
