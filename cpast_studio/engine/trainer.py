@@ -27,7 +27,7 @@ from cpast_studio.utils.config_io import save_config
 from cpast_studio.utils.durations import parse_duration
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.progress import progress_bar
-from cpast_studio.utils.stop_signals import DeferredStop, Terminated, exit_status
+from cpast_studio.utils.stop_signals import DeferredStop, Terminated, exit_status, ignore_stop_signals
 
 
 def seed_everything(seed: int, deterministic: bool) -> None:
@@ -243,6 +243,8 @@ class Trainer:
     def _stopped(self, code: int, completed: int) -> None:
         """After a stop and its save: one line, then 130 / 143 for a signal (raised as the signal's
         exception) or a plain return for the time budget (the mesh waits for the end of the run)."""
+        if code != TIME_BUDGET:  # saved and on its way out: a second signal must not kill it mid-exit (Python's
+            ignore_stop_signals()  # shutdown puts the default handlers back, which would end it with -15)
         distributed.barrier()  # rank 0 has written the checkpoint before any replica exits
         if self.is_main:
             saved = checkpoint_path(self.checkpoint_dir, completed)
