@@ -1,4 +1,4 @@
-"""Steps skipped for a NaN or infinite loss, counted on the device: the training loop reads the
+"""Steps skipped for a NaN or infinite loss or gradient, counted on the device: the training loop reads the
 counts only when it reads the losses anyway (log and save steps), so a step never waits."""
 
 from __future__ import annotations

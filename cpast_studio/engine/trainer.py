@@ -263,10 +263,10 @@ class Trainer:
         numbers = read_scalars([*step_values.values(), *skipped_steps.tensors()])
         counts = skipped_steps.read_done(numbers[len(names):])
         if counts.since_read:
-            print(f"warning: up to step {step}: {counts.since_read} step(s) with a NaN or infinite loss skipped", file=sys.stderr)
+            print(f"warning: up to step {step}: {counts.since_read} step(s) with a NaN or infinite loss or gradient skipped", file=sys.stderr)
         if counts.longest_run >= self.config.max_bad_steps:
             raise CpastUserError(
-                f"training diverged: NaN or infinite loss {counts.longest_run} steps in a row (up to step {step}); "
+                f"training diverged: NaN or infinite loss or gradient {counts.longest_run} steps in a row (up to step {step}); "
                 f"the last good checkpoint is kept in {self.checkpoint_dir}"
             )
         return None if counts.in_a_row else dict(zip(names, numbers))

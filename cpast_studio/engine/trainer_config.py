@@ -41,7 +41,7 @@ class TrainerConfig(InstantiateConfig):
     steps_per_log: int = 10
     """Append metrics to metrics.jsonl every this many steps."""
     max_bad_steps: int = 5
-    """A NaN or infinite loss skips its step; this many in a row stop training (a run that
+    """A NaN or infinite loss or gradient skips its step; this many in a row stop training (a run that
     diverged does not recover by itself)."""
     mixed_precision: bool = False
     """Autocast the MLPs to float16 on CUDA (the SDF and its gradient stay float32)."""

@@ -42,19 +42,19 @@ def test_color_loss_mode_switch_and_gray_term():
 def test_relative_chroma_loss_weighs_a_dark_surfaces_hue_as_a_bright_ones():
     slate_hue, warm_hue = torch.tensor([0.95, 1.0, 1.12]), torch.tensor([1.12, 1.0, 0.8])  # rgb at luminance ~1
     slate_hue, warm_hue = slate_hue / luminance(slate_hue), warm_hue / luminance(warm_hue)
-    is_color = torch.tensor([False])
+    from_color_photo = torch.tensor([False])  # is_gray
     for brightness in (0.1, 0.8):  # the photo shows slate; the rendering took the warm stone's hue
         target, rendered = (brightness * slate_hue)[None], (brightness * warm_hue)[None]
         expected = ((warm_hue - slate_hue) ** 2).sum().item()
-        assert relative_chroma_loss(rendered, target, is_color).item() == pytest.approx(expected, rel=1e-5)
+        assert relative_chroma_loss(rendered, target, from_color_photo).item() == pytest.approx(expected, rel=1e-5)
     # the RGB error of the same hue error is 64x smaller on the surface 8x darker
-    dark = color_appearance_loss((0.1 * warm_hue)[None], (0.1 * slate_hue)[None], is_color)
-    bright = color_appearance_loss((0.8 * warm_hue)[None], (0.8 * slate_hue)[None], is_color)
+    dark = color_appearance_loss((0.1 * warm_hue)[None], (0.1 * slate_hue)[None], from_color_photo)
+    bright = color_appearance_loss((0.8 * warm_hue)[None], (0.8 * slate_hue)[None], from_color_photo)
     assert (bright / dark).item() == pytest.approx(64.0, rel=1e-4)
     # exposure is not hue; gray rays and rays too dark to have a hue add nothing
-    assert relative_chroma_loss((0.3 * slate_hue)[None], (0.7 * slate_hue)[None], is_color).item() == pytest.approx(0.0, abs=1e-10)
+    assert relative_chroma_loss((0.3 * slate_hue)[None], (0.7 * slate_hue)[None], from_color_photo).item() == pytest.approx(0.0, abs=1e-10)
     assert relative_chroma_loss((0.5 * warm_hue)[None], (0.5 * slate_hue)[None], torch.tensor([True])).item() == 0.0
-    assert relative_chroma_loss((0.01 * warm_hue)[None], (0.01 * slate_hue)[None], is_color).item() == 0.0
+    assert relative_chroma_loss((0.01 * warm_hue)[None], (0.01 * slate_hue)[None], from_color_photo).item() == 0.0
 
 
 def test_relative_chroma_loss_trains_the_chroma_of_the_luminance_chroma_head_alone():

@@ -87,7 +87,7 @@ def test_a_finite_loss_with_a_nan_gradient_skips_the_step_too(tmp_path):
 def test_repeated_nan_losses_stop_training_and_keep_the_last_good_checkpoint(tmp_path):
     trainer = tiny_trainer(tmp_path, steps=20, max_bad_steps=3)
     poison_losses(trainer, bad_steps=set(range(5, 20)))
-    with pytest.raises(CpastUserError, match="diverged: NaN or infinite loss 3 steps in a row"):
+    with pytest.raises(CpastUserError, match="diverged: NaN or infinite loss or gradient 3 steps in a row"):
         trainer.train()
     checkpoints = sorted(p.name for p in trainer.checkpoint_dir.glob("*.ckpt"))
     assert checkpoints == ["step-000000004.ckpt"]
@@ -106,6 +106,6 @@ def test_a_shorter_run_of_nan_losses_is_reported_and_training_goes_on(tmp_path, 
     trainer = tiny_trainer(tmp_path, steps=12, max_bad_steps=3, steps_per_log=5, steps_per_save=100)
     poison_losses(trainer, bad_steps={6, 7})
     trainer.train()
-    assert "up to step 10: 2 step(s) with a NaN or infinite loss skipped" in capsys.readouterr().err
+    assert "up to step 10: 2 step(s) with a NaN or infinite loss or gradient skipped" in capsys.readouterr().err
     logged = [json.loads(line)["step"] for line in (trainer.base_dir / "metrics.jsonl").read_text().splitlines()]
     assert logged == [0, 5, 10, 11]
