@@ -48,7 +48,7 @@ def non_finite_gradients(parameters, device: torch.device) -> torch.Tensor:
     gradients = [parameter.grad for parameter in parameters if parameter.grad is not None]
     if not gradients:
         return torch.zeros((), device=device)
-    return (~torch.isfinite(torch.nn.utils.get_total_norm(gradients))).float()
+    return (~torch.stack([torch.isfinite(gradient).all() for gradient in gradients]).all()).float()
 
 
 class Trainer:
