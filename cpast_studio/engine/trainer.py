@@ -154,9 +154,9 @@ class Trainer:
             total_loss = total_loss * torch.where(finite, 1.0, float("nan"))
         self.grad_scaler.scale(total_loss).backward()
         logged_loss = total_loss.detach()
-        if self.world_size > 1:  # a NaN on any replica: all of them skip the step together
+        if self.world_size > 1:  # a NaN in any replica's loss or gradients: all of them skip the step together
             skipped, logged_loss = distributed.average_gradients(self.pipeline.parameters(), total_loss)
-        if not self.grad_scaler.is_enabled():  # (the scaler checks the gradients itself)
+        elif not self.grad_scaler.is_enabled():  # (the scaler checks the gradients itself)
             skipped = torch.maximum(skipped, non_finite_gradients(self.pipeline.parameters(), skipped.device))
         self.optimizers.optimizer_step_all(skipped, self.grad_scaler if self.grad_scaler.is_enabled() else None)
         if self.grad_scaler.is_enabled():
