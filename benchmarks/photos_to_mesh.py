@@ -4,12 +4,14 @@
 
     python benchmarks/photos_to_mesh.py                 # the textured theater set (benchmarks/sfm.py)
     python benchmarks/photos_to_mesh.py --sets chapel
+    python benchmarks/photos_to_mesh.py --sets theater-one-camera   # one camera: --camera-mode single
 
 Each route's mesh is scored as `ns-eval-mesh --scene-json` scores it against the true mesh; the
 photos route's mesh is first brought from its SfM frame into the true one by the similarity that
 aligns its posed cameras to the true ones (examples/synthetic/pose_errors.py). The true-pose
 workspace is the same generator run without --photos-only (same seed: the same photos). Prints a
-table and writes benchmarks/results/photos_to_mesh.md, .json and a picture per set.
+table and writes benchmarks/results/photos_to_mesh.md, .json (photos_to_mesh_<sets>.* for other
+sets than the theater) and a picture per set.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import trimesh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "examples"))
 sys.path.insert(0, str(REPO / "benchmarks"))
-from sfm import GENERATOR_FLAGS, SETS, photo_set, run_info, write_results  # noqa: E402
+from sfm import GENERATOR_FLAGS, PROCESS_FLAGS, SETS, photo_set, results_stem, run_info, write_results  # noqa: E402
 from synthetic.pose_errors import pose_errors  # noqa: E402
 
 from cpast_studio.evaluation.mesh_metrics import evaluate_meshes  # noqa: E402
@@ -90,7 +92,7 @@ def score(mesh: trimesh.Trimesh, truth_folder: Path) -> dict:
 def photos_route(folder: Path, work: Path, name: str) -> dict:
     workspace = work / f"{name}_from_photos"
     process_seconds = timed([BIN / "ns-process-data", "images", "--data", folder / "photos", "--output-dir", workspace,
-                             "--overwrite"])
+                             "--overwrite", *PROCESS_FLAGS.get(name, [])])
     run, train_seconds = train(workspace, work / "runs", f"{name}_from_photos")
     scene = json.loads((folder / "truth" / "scene.json").read_text(encoding="utf-8"))
     errors = pose_errors(pycolmap.Reconstruction(str(workspace / "sparse" / "0")),
@@ -141,7 +143,7 @@ def main() -> None:
         picture(folder / "truth", {row["route"].split(" -> ns-train")[0]: trimesh.load(row["mesh"], process=False) for row in rows[-2:]},
                 RESULTS / f"photos_to_mesh_{name}.png")
         print(table(rows, info), flush=True)
-    write_results("photos_to_mesh", rows, info, table(rows, info))
+    write_results(results_stem("photos_to_mesh", args.sets, ["theater"]), rows, info, table(rows, info))
 
 
 if __name__ == "__main__":

@@ -2,13 +2,14 @@
 
     python benchmarks/sfm.py                       # theater (the issue's set) and chapel (unseen)
     python benchmarks/sfm.py --sets theater        # one of them
+    python benchmarks/sfm.py --sets theater-one-camera chapel-one-camera   # from one camera, --camera-mode single
 
 Each set is generated once into --cache (examples/make_synthetic_scene.py --textured
 --photos-only: photos/ with masks, truth/ apart; the theater takes ~7 minutes on 2 cores, the
 chapel ~5) and posed from its photos alone; the posed cameras are compared with the
 true ones after a robust similarity alignment (examples/synthetic/pose_errors.py). A photo counts
 as accurate with rotation error under 1 degree and camera-centre error under 1% of the
-building's width. Prints a table and writes benchmarks/results/sfm.md and sfm.json.
+building's width. Prints a table and writes benchmarks/results/sfm.md and sfm.json (sfm_<sets>.* for other sets).
 """
 
 from __future__ import annotations
@@ -34,7 +35,12 @@ SETS = {
     "theater": ["--scene", "theater", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
     "chapel": ["--scene", "chapel", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
 }
-"""The issue's set (40 photos, 800-1600 px) and a building the tests do not pose (Done when: 640 px and larger)."""
+SETS.update({f"{name}-one-camera": SETS[name] + ["--one-camera"] for name in list(SETS)})
+"""The issue's set (40 photos, 800-1600 px), a building the tests do not pose (Done when: 640 px and
+larger), and both from one camera, as one photographer's photos are."""
+DEFAULT_SETS = ["theater", "chapel"]
+PROCESS_FLAGS = {name: ["--camera-mode", "single"] for name in SETS if name.endswith("-one-camera")}
+"""ns-process-data flags per set beyond the defaults: one camera, one set of intrinsics."""
 GENERATOR_FLAGS = ["--textured", "--photos-only", "--supersample", "1"]
 
 
@@ -49,11 +55,11 @@ def photo_set(cache: Path, name: str) -> Path:
     return folder
 
 
-def pose_set(folder: Path, workspace: Path) -> float:
+def pose_set(folder: Path, workspace: Path, flags: list) -> float:
     """Seconds `ns-process-data images` takes on the set's photos."""
     command = [sys.executable, "-m", "cpast_dataparser.process_data.command", "images", "--data", str(folder / "photos"),
                "--output-dir", str(workspace), "--overwrite",
-               "--skip-dense"]  # poses only: dense/ is measured by benchmarks/dense.py
+               "--skip-dense", *flags]  # poses only: dense/ is measured by benchmarks/dense.py
     print(f"posing: ns-process-data {' '.join(command[3:])}", flush=True)
     start = time.time()
     subprocess.run(command, check=True)
@@ -66,7 +72,8 @@ def measure(name: str, folder: Path, workspace: Path, seconds: float) -> dict:
     model = pycolmap.Reconstruction(str(workspace / "sparse" / "0"))
     sizes = [max(image["width"], image["height"]) for image in metadata["images"]]
     errors = pose_errors(model, truth, metadata["building_width"])
-    return {"set": name, "generator": SETS[name] + GENERATOR_FLAGS, "long_side_px": [min(sizes), max(sizes)],
+    return {"set": name, "generator": SETS[name] + GENERATOR_FLAGS, "process_flags": PROCESS_FLAGS.get(name, []),
+            "long_side_px": [min(sizes), max(sizes)],
             "seconds": round(seconds, 1), **errors.summary()}
 
 
@@ -86,7 +93,7 @@ def table(rows: list, info: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=sorted(SETS, key=list(SETS).index))
+    parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=DEFAULT_SETS)
     parser.add_argument("--cache", type=Path, default=Path("/tmp/cpast_sfm_sets"), help="where the sets are generated once")
     parser.add_argument("--workspaces", type=Path, default=Path("/tmp/cpast_sfm_workspaces"), help="the posed workspaces")
     args = parser.parse_args()
@@ -94,10 +101,15 @@ def main() -> None:
     rows = []
     for name in args.sets:
         folder = photo_set(args.cache, name)
-        seconds = pose_set(folder, args.workspaces / name)
+        seconds = pose_set(folder, args.workspaces / name, PROCESS_FLAGS.get(name, []))
         rows.append(measure(name, folder, args.workspaces / name, seconds))
         print(table(rows, info), flush=True)
-    write_results("sfm", rows, info, table(rows, info))
+    write_results(results_stem("sfm", args.sets, DEFAULT_SETS), rows, info, table(rows, info))
+
+
+def results_stem(stem: str, sets: list, default_sets: list) -> str:
+    """`stem` for the default sets (the results the docs quote), `stem`_<sets> for others, so they do not overwrite them."""
+    return stem if sets == default_sets else f"{stem}_" + "_".join(sets)
 
 
 def run_info(script: str) -> dict:

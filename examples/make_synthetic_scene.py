@@ -74,6 +74,8 @@ def parse_args(argv=None):
                         help="range of the photos' longest side in px")
     parser.add_argument("--azimuth-span", type=float, default=230.0,
                         help="degrees around the front the photos are taken from (close-ups within 120)")
+    parser.add_argument("--one-camera", action="store_true",
+                        help="every photo from one camera (one size, focal length and distortion), as one photographer's set")
     parser.add_argument("--textured", action="store_true",
                         help="weathered stone, signs and window frames, developed as film scans (for SfM)")
     parser.add_argument("--photos-only", action="store_true",
@@ -275,7 +277,7 @@ def main(argv=None):
         weather_building(building, rng_texture)
     lo, hi = building.horizontal_bbox()
     world = WorldTransform.sample(rng_world, float(np.max(hi - lo)))
-    views = sample_views(rng_views, building, args.num_views, args.photo_size, args.azimuth_span)
+    views = sample_views(rng_views, building, args.num_views, args.photo_size, args.azimuth_span, args.one_camera)
     occluders, photos, styles, masks, lightings, signature_fractions = render_photos(args, rng_photos, building, views)
     names = image_names(args.scene, styles)
     images, masks_folder, truth = ((output / "photos", output / "photos" / "masks", output / "truth") if args.photos_only

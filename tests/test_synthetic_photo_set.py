@@ -18,6 +18,7 @@ sys.path.insert(0, str(GENERATOR.parent))
 
 from synthetic.buildings import BUILDINGS  # noqa: E402
 from synthetic.materials import Material  # noqa: E402
+from synthetic.views import ONE_CAMERA_MODEL, sample_views  # noqa: E402
 from synthetic.weathering import JITTER, WeatheredMaterial, irregular_cells, value_noise, weather_building  # noqa: E402
 
 
@@ -85,3 +86,16 @@ def test_every_building_can_be_weathered_and_the_town_hall_has_its_parts():
         assert any(solid.material.signs for solid in building.solids)  # large walls carry signs
     parts = {solid.part for solid in BUILDINGS["town_hall"]().solids}
     assert {"body", "pavilion", "tower", "tower_roof", "clock", "roof", "plaza"} <= parts
+
+
+def test_one_camera_gives_every_view_the_same_intrinsics_and_its_own_camera_id():
+    building = BUILDINGS["theater"]()
+    views = sample_views(np.random.default_rng(0), building, 12, (800, 1600), one_camera=True)
+    assert [view.camera.camera_id for view in views] == list(range(1, 13))  # the writer's camera_id == image_id
+    assert {view.camera.model.name for view in views} == {ONE_CAMERA_MODEL}
+    assert {(view.camera.width, view.camera.height) for view in views} == {(views[0].camera.width, views[0].camera.height)}
+    assert all(np.array_equal(view.camera.params, views[0].camera.params) for view in views)
+    fx, fy, cx, cy, *distortion = views[0].camera.params
+    assert fx != fy and cx != views[0].camera.width / 2 and any(distortion)  # a real lens, not an ideal one
+    varied = sample_views(np.random.default_rng(0), building, 12, (800, 1600))
+    assert len({view.camera.model.name for view in varied}) == 5 and len({view.camera.params[0] for view in varied}) == 12

@@ -11,6 +11,7 @@ photo's other verified pairs do show it (docs/sfm.md).
 from __future__ import annotations
 
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Dict, List
 
@@ -22,6 +23,9 @@ MIN_REGISTERED_PHOTOS = 2
 """Fewer posed photos is no model; more would discard the small models archival sets can give."""
 RANDOM_SEED = 0
 """Fixed, so that the same photos give the same model."""
+MIN_PHOTOS_PER_PRINCIPAL_POINT = 10
+"""Posed photos per camera for its principal point to be refined: the theater from one camera,
+29 -> 33 of 40 accurate with it (docs/sfm.md); a camera of one photo stays as COLMAP leaves it."""
 MIN_AGREEMENT = 0.6
 """A posed photo whose strong verified pairs with the other posed photos agree with the model less
 than this is dropped: on the textured theater correct poses agree with 61-100% of them, wrong
@@ -38,7 +42,23 @@ def map_photos(database: Path, photos_folder: Path, work_dir: Path, num_photos: 
             "between them); it needs photos of the same building from overlapping viewpoints.")
     if len(models) > 1:
         print(f"  {len(models)} separate models; the largest, with {largest.num_reg_images()} photos, is kept")
-    return drop_disagreeing_photos(largest, verified_pairs(database))
+    return refine_shared_principal_points(drop_disagreeing_photos(largest, verified_pairs(database)))
+
+
+def refine_shared_principal_points(model):
+    """`model` bundle-adjusted once more with the principal points free, when every camera is
+    shared by at least MIN_PHOTOS_PER_PRINCIPAL_POINT posed photos (--camera-mode single or
+    per-folder): COLMAP keeps them at the image centre, as one photo cannot tell an offset one
+    from a rotation; one lens's many photos can."""
+    photos_per_camera = Counter(model.images[image_id].camera_id for image_id in model.reg_image_ids())
+    if min(photos_per_camera.values(), default=0) < MIN_PHOTOS_PER_PRINCIPAL_POINT:
+        return model
+    options = pycolmap.BundleAdjustmentOptions()
+    options.print_summary = False
+    options.refine_principal_point = True
+    pycolmap.bundle_adjustment(model, options)
+    _filter_points(model)
+    return model
 
 
 def report(model, photos: List, photos_folder: Path) -> None:

@@ -16,6 +16,8 @@ import pycolmap
 
 CAMERA_MODELS = ("PINHOLE", "SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
 ASPECT_RATIOS = (4 / 3, 3 / 2, 1.0, 5 / 4, 3 / 4, 4 / 5)
+ONE_CAMERA_MODEL = "OPENCV"  # a real lens: its own principal point, fx != fy, distortion
+ONE_CAMERA_FOV_DEG = 54.0  # a 35 mm lens on a full-frame camera, across the long side
 
 
 @dataclass
@@ -168,11 +170,13 @@ def _inside_building(point, building, margin=2.0):
     return bool(np.all(point[:2] > lo - margin) and np.all(point[:2] < hi + margin))
 
 
-def sample_views(rng, building, num_views, long_side=(160, 320), azimuth_span=230.0):
+def sample_views(rng, building, num_views, long_side=(160, 320), azimuth_span=230.0, one_camera=False):
     """num_views views with shuffled camera models (each model used when num_views >= 5), their
-    longest sides in long_side (px), from within azimuth_span degrees around the front."""
+    longest sides in long_side (px), from within azimuth_span degrees around the front; with
+    one_camera, all taken with the same camera (ONE_CAMERA_MODEL, one size and focal length)."""
     models = [CAMERA_MODELS[i % len(CAMERA_MODELS)] for i in range(num_views)]
     rng.shuffle(models)
+    shared = _one_camera(rng, long_side) if one_camera else None
     views = []
     for index in range(num_views):
         kind = "detail" if rng.random() < 0.25 else "full"
@@ -180,14 +184,25 @@ def sample_views(rng, building, num_views, long_side=(160, 320), azimuth_span=23
         center, target = _sample_pose(rng, building, kind, elevated, azimuth_span)
         while _inside_building(center, building):
             center, target = _sample_pose(rng, building, kind, elevated, azimuth_span)
-        width, height = sample_image_size(rng, long_side)
-        focal = _focal_length(rng, building, kind, center, width, height)
-        camera = make_camera(index + 1, models[index], width, height, focal, rng)
+        if shared is None:
+            width, height = sample_image_size(rng, long_side)
+            focal = _focal_length(rng, building, kind, center, width, height)
+            camera = make_camera(index + 1, models[index], width, height, focal, rng)
+        else:  # its own camera id (the writer's camera_id == image_id), the shared intrinsics
+            camera = pycolmap.Camera.create_from_model_name(index + 1, ONE_CAMERA_MODEL, 1.0, shared.width, shared.height)
+            camera.params = shared.params.copy()
         rotation = look_at_rotation(center, target, np.deg2rad(rng.normal(0, 1.5)))
         view = View(index + 1, camera, rotation, center, kind, elevated)
         view.max_normalized_radius = max_normalized_radius(camera)
         views.append(view)
     return views
+
+
+def _one_camera(rng, long_side):
+    """A camera with a 35 mm lens's 54-degree view across the long side, as one photographer's."""
+    width, height = sample_image_size(rng, long_side)
+    focal = (max(width, height) / 2) / np.tan(np.deg2rad(ONE_CAMERA_FOV_DEG) / 2)
+    return make_camera(1, ONE_CAMERA_MODEL, width, height, focal, rng)
 
 
 def _focal_length(rng, building, kind, center, width, height):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpast_dataparser.process_data.mapping import drop_disagreeing_photos
+from cpast_dataparser.process_data.mapping import MIN_PHOTOS_PER_PRINCIPAL_POINT, drop_disagreeing_photos, refine_shared_principal_points
 from cpast_dataparser.process_data.pair_agreement import MIN_PAIR_INLIERS, image_agreement
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -29,15 +29,18 @@ def look_at(center: np.ndarray, target: np.ndarray) -> pycolmap.Rigid3d:
     return pycolmap.Rigid3d(pycolmap.Rotation3d(rotation), -rotation @ center)
 
 
-def exact_model(rng):
-    """(reconstruction, points [n, 3]): NUM_VIEWS cameras on an arc of 120 degrees at 10 units,
-    looking at points in a 4-unit box at the origin."""
+def exact_model(rng, num_views=NUM_VIEWS, one_camera=False, principal_point=(WIDTH / 2, HEIGHT / 2)):
+    """(reconstruction, points [n, 3]): num_views cameras on an arc of 120 degrees at 10 units,
+    looking at points in a 4-unit box at the origin; each photo its own camera, or one_camera."""
     model = pycolmap.Reconstruction()
-    for index, azimuth in enumerate(np.deg2rad(np.linspace(-60, 60, NUM_VIEWS))):
-        camera = pycolmap.Camera.create_from_model_name(index + 1, "PINHOLE", FOCAL, WIDTH, HEIGHT)
-        model.add_camera_with_trivial_rig(camera)
+    for index, azimuth in enumerate(np.deg2rad(np.linspace(-60, 60, num_views))):
+        camera_id = 1 if one_camera else index + 1
+        if camera_id not in model.cameras:
+            camera = pycolmap.Camera.create_from_model_name(camera_id, "PINHOLE", FOCAL, WIDTH, HEIGHT)
+            camera.params = np.array([FOCAL, FOCAL, *principal_point])
+            model.add_camera_with_trivial_rig(camera)
         center = np.array([10 * np.sin(azimuth), -10 * np.cos(azimuth), rng.uniform(1, 3)])
-        image = pycolmap.Image(name=f"img_{index}.png", keypoints=np.zeros((0, 2)), camera_id=index + 1, image_id=index + 1)
+        image = pycolmap.Image(name=f"img_{index}.png", keypoints=np.zeros((0, 2)), camera_id=camera_id, image_id=index + 1)
         model.add_image_with_trivial_frame(image, look_at(center, rng.normal(0, 0.3, 3)))
     return model, rng.uniform(-2, 2, (400, 3))
 
@@ -177,3 +180,20 @@ def test_pose_errors_after_a_similarity_and_with_a_wrong_pose():
     assert by_name["img_5.png"] == pytest.approx(10.0, abs=1e-3) and np.isnan(by_name["img_1.png"])
     summary = errors.summary()
     assert (summary["photos"], summary["posed"], summary["accurate"]) == (NUM_VIEWS, NUM_VIEWS - 1, NUM_VIEWS - 2)
+
+
+@pytest.mark.parametrize("one_camera", [True, False])
+def test_the_principal_point_is_refined_only_where_many_photos_share_the_camera(one_camera):
+    rng = np.random.default_rng(5)
+    true_principal_point = (WIDTH / 2 + 24.0, HEIGHT / 2 - 16.0)  # a cropped scan's, as the generator's
+    model, points = exact_model(rng, MIN_PHOTOS_PER_PRINCIPAL_POINT + 2, one_camera, true_principal_point)
+    add_points(model, points, [{model.images[i].name: 0.0 for i in model.reg_image_ids()}] * len(points))
+    for camera in model.cameras.values():  # where COLMAP's mapper leaves it: the image centre
+        camera.params = np.array([FOCAL, FOCAL, WIDTH / 2, HEIGHT / 2])
+    refine_shared_principal_points(model)
+    principal_points = np.array([camera.params[2:] for camera in model.cameras.values()])  # [cameras, 2]
+    if one_camera:
+        np.testing.assert_allclose(principal_points[0], true_principal_point, atol=0.5)
+        assert model.compute_mean_reprojection_error() < 0.1
+    else:  # one photo cannot tell an offset principal point from a turn of the camera
+        np.testing.assert_array_equal(principal_points, [[WIDTH / 2, HEIGHT / 2]] * len(model.cameras))
