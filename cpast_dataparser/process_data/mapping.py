@@ -24,8 +24,8 @@ MIN_REGISTERED_PHOTOS = 2
 RANDOM_SEED = 0
 """Fixed, so that the same photos give the same model."""
 MIN_PHOTOS_PER_PRINCIPAL_POINT = 10
-"""Posed photos per camera for its principal point to be refined: the theater from one camera,
-29 -> 33 of 40 accurate with it (docs/sfm.md); a camera of one photo stays as COLMAP leaves it."""
+"""Posed photos a camera needs for its principal point to be refined: one photo cannot pin it, one
+lens's many photos can (docs/sfm.md, 2026-12-24)."""
 MIN_AGREEMENT = 0.6
 """A posed photo whose strong verified pairs with the other posed photos agree with the model less
 than this is dropped: on the textured theater correct poses agree with 61-100% of them, wrong
