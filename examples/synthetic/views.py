@@ -2,8 +2,9 @@
 
 Each view has its own pycolmap camera (model, size and distortion vary, or
 with one_camera the same intrinsics for all), a pose in the building's local
-frame, and gives pixel rays through the camera's own (distorting) model: pixel -> camera.cam_from_img -> ray, so the
-rendered images agree exactly with the COLMAP cameras written later.
+frame, and gives pixel rays through the camera's own (distorting) model:
+pixel -> camera.cam_from_img -> ray, so the rendered images agree exactly
+with the COLMAP cameras written later.
 
 COLMAP's image coordinates put the centre of the top-left pixel at (0.5, 0.5).
 """
