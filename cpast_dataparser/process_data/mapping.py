@@ -58,6 +58,7 @@ def refine_shared_principal_points(model):
     options.refine_principal_point = True
     pycolmap.bundle_adjustment(model, options)
     _filter_points(model)
+    print(f"  principal point refined: {len(photos_per_camera)} camera(s), each shared by {min(photos_per_camera.values())}+ posed photos")
     return model
 
 
