@@ -17,7 +17,7 @@ def with_color_appearance_loss(config: TrainerConfig) -> TrainerConfig:
     model.color_loss = "luminance"
     model.sdf_field.color_output = "luminance_chroma"  # gray photos train luminance only
     model.sdf_field.chroma_sees_appearance = False  # chroma of the surface, not of the mostly gray embeddings
-    model.chroma_loss_mult = 0.05  # a dark surface's hue counts as a bright one's (the RGB error weighs it by luminance^2)
+    model.chroma_loss_mult = 0.1  # a dark surface's hue counts as a bright one's (the RGB error weighs it by luminance^2)
     return config
 
 

@@ -58,7 +58,7 @@ class NeuSWModelConfig(ModelConfig):
     color_loss: Literal["rgb", "luminance"] = "rgb"
     """'rgb': gray photos as three equal channels (earlier practice); 'luminance': the paper's color appearance embedding loss."""
     chroma_loss_mult: float = 0.0
-    """Weight of the color photos' chroma relative to their luminance, so slate and shadow learn their own hue (cpast: 0.05, docs/color.md); 0: off, as NeuS-W."""
+    """Weight of the color photos' chroma relative to their luminance, so slate and shadow learn their own hue (cpast: 0.1, docs/color.md); 0: off, as NeuS-W."""
     geometry_loss: Literal["none", "sparse", "dense"] = "none"
     """The paper's geometry loss on the points seen by one image of the batch: none, the sparse SfM points, or the dense fused points."""
     geometry_loss_mult: float = 0.1
