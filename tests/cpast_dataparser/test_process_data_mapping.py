@@ -1,8 +1,9 @@
 """The checks of ns-process-data's mapping on a small exact model (8 cameras around a box of
 points, the verified matches their exact projections): a photo posed at the wrong place is
 dropped by the agreement of its strong verified pairs, a group posed wrong as a block by the
-links between groups, weak wrong pairs drop nothing, the points are filtered after a drop; and
-the pose errors of the benchmark survive the model's own similarity frame and single wrong poses."""
+links between groups, weak wrong pairs drop nothing, the points are filtered after a drop, a
+shared camera's principal point is refined and a photo's own is not; and the pose errors of the
+benchmark survive the model's own similarity frame and single wrong poses."""
 
 import sys
 from pathlib import Path
