@@ -51,15 +51,21 @@ def refine_shared_principal_points(model):
     per-folder): COLMAP keeps them at the image centre, as one photo cannot tell an offset one
     from a rotation; one lens's many photos can."""
     photos_per_camera = Counter(model.images[image_id].camera_id for image_id in model.reg_image_ids())
-    if min(photos_per_camera.values(), default=0) < MIN_PHOTOS_PER_PRINCIPAL_POINT:
+    fewest = min(photos_per_camera.values(), default=0)
+    if fewest < MIN_PHOTOS_PER_PRINCIPAL_POINT:
         return model
+    _bundle_adjust(model, refine_principal_point=True)
+    print(f"  principal point refined: {len(photos_per_camera)} camera(s), each shared by {fewest}+ posed photos")
+    return model
+
+
+def _bundle_adjust(model, refine_principal_point: bool = False) -> None:
+    """COLMAP's global bundle adjustment of `model` in place, then the points it no longer explains removed."""
     options = pycolmap.BundleAdjustmentOptions()
     options.print_summary = False
-    options.refine_principal_point = True
+    options.refine_principal_point = refine_principal_point
     pycolmap.bundle_adjustment(model, options)
     _filter_points(model)
-    print(f"  principal point refined: {len(photos_per_camera)} camera(s), each shared by {min(photos_per_camera.values())}+ posed photos")
-    return model
 
 
 def report(model, photos: List, photos_folder: Path) -> None:
@@ -106,10 +112,7 @@ def drop_disagreeing_photos(model, pairs: List):
               + ", ".join(f"{name} ({share:.0%} agree)" for name, share in dropped.items()), file=sys.stderr)
     if unlinked or dropped:
         _filter_points(model)  # a point left with two close views would go to infinity in the BA
-        options = pycolmap.BundleAdjustmentOptions()
-        options.print_summary = False
-        pycolmap.bundle_adjustment(model, options)
-        _filter_points(model)
+        _bundle_adjust(model)
     return model
 
 
