@@ -39,6 +39,7 @@ from cpast_studio.evaluation.mesh_metrics import evaluate_meshes  # noqa: E402
 RESULTS = REPO / "benchmarks" / "results"
 RELATIVE_THRESHOLDS = (0.005, 0.01, 0.02)  # ns-eval-mesh's low / medium / high, fractions of the width
 BIN = Path(sys.executable).parent
+DEFAULT_SETS = ["theater"]  # the set; the results the docs quote
 
 
 def true_pose_workspace(cache: Path, name: str) -> Path:
@@ -130,7 +131,7 @@ def table(rows: list, info: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=["theater"])
+    parser.add_argument("--sets", nargs="+", choices=sorted(SETS), default=DEFAULT_SETS)
     parser.add_argument("--cache", type=Path, default=Path("/tmp/cpast_sfm_sets"), help="where the sets are generated once")
     parser.add_argument("--work", type=Path, default=Path("/tmp/cpast_photos_to_mesh"), help="workspaces and runs")
     args = parser.parse_args()
@@ -143,7 +144,7 @@ def main() -> None:
         picture(folder / "truth", {row["route"].split(" -> ns-train")[0]: trimesh.load(row["mesh"], process=False) for row in rows[-2:]},
                 RESULTS / f"photos_to_mesh_{name}.png")
         print(table(rows, info), flush=True)
-    write_results(results_stem("photos_to_mesh", args.sets, ["theater"]), rows, info, table(rows, info))
+    write_results(results_stem("photos_to_mesh", args.sets, DEFAULT_SETS), rows, info, table(rows, info))
 
 
 if __name__ == "__main__":
