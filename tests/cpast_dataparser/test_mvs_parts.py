@@ -1,5 +1,5 @@
 """The parts of the dense stereo on tiny inputs: COLMAP's array files, source photos and depth
-ranges from the tracks, and the starting planes from sparse points."""
+ranges from the tracks, the starting planes from sparse points, and the plane-support filter."""
 
 import numpy as np
 import pytest
@@ -7,6 +7,8 @@ import torch
 
 from cpast_dataparser.process_data.mvs import neighbours
 from cpast_dataparser.process_data.mvs.colmap_arrays import read_array, write_array
+from cpast_dataparser.process_data.mvs.patch_match import DepthNormalMap
+from cpast_dataparser.process_data.mvs.plane_support_filter import keep_supported_depths, plane_support
 from cpast_dataparser.process_data.mvs.sparse_prior import planes_from_points
 from cpast_dataparser.process_data.mvs.views import StereoView
 from cpast_studio.utils.errors import CpastUserError
@@ -69,3 +71,36 @@ def test_sparse_points_on_a_plane_give_its_depth_and_normal():
     assert np.allclose(prior.depth.numpy()[rows, columns], 5 / (1 - x / 2), rtol=1e-5)
     normal = np.array([0.5, 0.0, -1.0]) / np.linalg.norm([0.5, 0.0, -1.0])  # towards the camera
     assert np.allclose(prior.normal.numpy()[rows, columns], normal, atol=1e-5)
+
+
+def slanted_wall_with_scattered_depths(seed=0):
+    """A 60 x 80 pinhole view (f = 80) of a plane turned 50 degrees from the view axis, and 200
+    pixels of the wall's top half given a random depth and normal, as PatchMatch leaves in the sky."""
+    height, width, focal = 60, 80, 80.0
+    rows, columns = torch.meshgrid(torch.arange(height) + 0.5, torch.arange(width) + 0.5, indexing="ij")
+    rays = torch.stack([(columns - width / 2) / focal, (rows - height / 2) / focal, torch.ones_like(rows)], dim=2)  # [H, W, 3]
+    normal = torch.tensor([np.sin(np.radians(50)), 0.0, -np.cos(np.radians(50))], dtype=torch.float32)
+    depth = 10.0 * normal[2] / (rays @ normal)  # the plane n . X = -10 cos(50): depth 10 at the centre, 6-25 across
+    generator = torch.Generator().manual_seed(seed)
+    scattered = torch.randperm(height // 2 * width, generator=generator)[:200]
+    depth.view(-1)[scattered] = 5.0 + 20.0 * torch.rand(200, generator=generator)
+    normals = normal.expand(height, width, 3).clone()
+    random_normals = torch.nn.functional.normalize(torch.randn(200, 3, generator=generator), dim=1)
+    normals.view(-1, 3)[scattered] = random_normals * -random_normals[:, 2:].sign()  # towards the camera
+    return DepthNormalMap(depth, normals, torch.zeros(height, width)), rays, scattered
+
+
+def test_plane_support_keeps_a_slanted_wall_and_drops_scattered_depths():
+    maps, rays, scattered = slanted_wall_with_scattered_depths()
+    support = plane_support(maps, rays, radius=2, max_relative_error=0.01)
+    wall = torch.ones(maps.depth.shape, dtype=torch.bool)
+    wall.view(-1)[scattered] = False
+    wall[:2] = wall[-2:] = False  # the border's windows reach outside the photo
+    wall[:, :2] = wall[:, -2:] = False
+    assert support[wall].float().median() >= 22  # of 24: the depth changes 4x across the wall, its plane holds
+    kept = keep_supported_depths(maps, rays, min_support=12)
+    assert (kept.depth.view(-1)[scattered] == 0).float().mean() > 0.95
+    assert (kept.depth[wall] > 0).float().mean() > 0.99
+    dropped = kept.depth == 0
+    assert torch.all(kept.normal[dropped] == 0) and torch.all(torch.isinf(kept.cost[dropped]))
+    assert torch.equal(keep_supported_depths(maps, rays, min_support=0).depth, maps.depth)

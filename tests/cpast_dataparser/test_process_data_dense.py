@@ -60,18 +60,20 @@ def undistorted_views(dense: Path):
 
 def test_depth_maps_are_close_to_the_truth(corner):
     workspace = corner[0]
-    errors, kept = [], []
+    errors, kept, sky_depths = [], [], 0
     for name, camera, pose in undistorted_views(workspace / "dense"):
         depth = read_array(workspace / "dense" / "stereo" / "depth_maps" / f"{name}.geometric.bin")
         assert depth.shape == (camera.height, camera.width)
         truth = true_depth(camera, pose)  # inf on the sky
         has_depth = depth > 0
         sky = ~np.isfinite(truth[has_depth])
+        sky_depths += sky.sum()
         errors.append(np.where(sky, np.inf, np.abs(depth[has_depth] - truth[has_depth]) / np.where(sky, 1.0, truth[has_depth])))
         kept.append(has_depth[np.isfinite(truth)].mean())
     errors = np.concatenate(errors)
-    assert np.mean(errors < 0.01) > 0.9, np.percentile(errors, [50, 90])  # the sky's depths count as wrong
+    assert np.mean(errors < 0.01) > 0.95, np.percentile(errors, [50, 90])  # 0.94 without the plane-support filter
     assert np.median(kept) > 0.5, kept
+    assert sky_depths <= 5  # 39 without the plane-support filter: scattered, unsupported by their neighbours
 
 
 def test_normal_maps_are_the_planes_normals(corner):
@@ -185,3 +187,9 @@ def test_nonpositive_stereo_flags(tmp_path, flag):
     result = dense_command("--data", tmp_path, flag, 0)
     assert result.returncode == 2
     assert result.stderr.strip() == f"error: {flag} must be positive, got 0."
+
+
+def test_a_negative_plane_support_is_refused(tmp_path):
+    result = dense_command("--data", tmp_path, "--filter-min-plane-support", -1)
+    assert result.returncode == 2
+    assert result.stderr.strip() == "error: --filter-min-plane-support must be 0 or more, got -1."

@@ -10,7 +10,8 @@ and COLMAP's fusion, in COLMAP's dense workspace layout:
 
 Three passes over the photos, one photo and its sources in memory at a time: photometric
 PatchMatch, then geometric PatchMatch (the sources' photometric maps in the cost, COLMAP's
-geom_consistency) and COLMAP's filter, then fusion.
+geom_consistency), COLMAP's filter and a filter of depths their neighbours' planes do not
+support, then fusion.
 """
 
 from __future__ import annotations
@@ -67,6 +68,8 @@ class DenseStereoConfig(InstantiateConfig):
     """Sources that must agree for a pixel to keep its depth (COLMAP: 2; fusion's two pixels check it again; docs/dense.md)."""
     filter_max_reprojection_error: float = 1.0
     """Pixels; a source agrees where its own depth maps back within this."""
+    filter_min_plane_support: int = 6
+    """Neighbours (of the 24 around a pixel) whose depth must lie on the pixel's plane for it to keep its depth: the sky's scattered depths go (COLMAP has no such filter: 0; docs/dense.md)."""
     fusion_min_num_pixels: int = 2
     """Pixels (of all photos) that must agree for a fused point (COLMAP: 5; at 400 px few photos see a spot: docs/dense.md)."""
     fusion_max_reproj_error: float = 0.5
@@ -84,6 +87,8 @@ class DenseStereoConfig(InstantiateConfig):
         """A CpastUserError naming the flag (--{flag_prefix}name) for a value stereo cannot run with."""
         from cpast_studio.utils.errors import CpastUserError
 
+        if self.filter_min_plane_support < 0:
+            raise CpastUserError(f"--{flag_prefix}filter-min-plane-support must be 0 or more, got {self.filter_min_plane_support}.")
         positive = ("max_image_size", "max_source_images", "window_radius", "window_step", "num_best_views", "num_levels",
                     "filter_min_num_consistent", "fusion_min_num_pixels")
         for name in positive:

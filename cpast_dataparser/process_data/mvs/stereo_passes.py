@@ -15,6 +15,7 @@ from cpast_dataparser.process_data.mvs import colmap_arrays, neighbours, preview
 from cpast_dataparser.process_data.mvs.consistency_filter import FilterOptions, filter_depth_map
 from cpast_dataparser.process_data.mvs.patch_match import DepthNormalMap, PatchMatch, PatchMatchOptions
 from cpast_dataparser.process_data.mvs.photo_consistency import CostOptions, PhotoConsistency
+from cpast_dataparser.process_data.mvs.plane_support_filter import keep_supported_depths
 from cpast_dataparser.process_data.mvs.sparse_prior import planes_from_points
 from cpast_dataparser.process_data.mvs.views import StereoView, ViewImage, half_size, load_view_image, read_views
 from cpast_studio.utils.pycolmap_import import pycolmap
@@ -53,8 +54,8 @@ class StereoPasses:
         self._write_maps(index, "photometric", maps)
 
     def geometric(self, index: int) -> None:
-        """PatchMatch from the photometric maps with the sources' maps in the cost, then the
-        filter; writes the photo's .geometric maps and its preview."""
+        """PatchMatch from the photometric maps with the sources' maps in the cost, then COLMAP's
+        filter and the plane-support filter; writes the photo's .geometric maps and its preview."""
         if not self._can_match(index):
             self._write_maps(index, "geometric", self._empty(index))
             return
@@ -67,6 +68,8 @@ class StereoPasses:
             maps = self._patch_match(index, consistency, self._image(index).valid, config.geometric_iterations).run(maps)
         maps = filter_depth_map(maps, consistency, FilterOptions(config.filter_min_ncc, config.filter_min_triangulation_angle,
                                                                  config.filter_min_num_consistent, config.filter_max_reprojection_error))
+        rays = consistency.rays(torch.arange(maps.depth.numel(), device=self.device)).view(*maps.depth.shape, 3)  # [H, W, 3]
+        maps = keep_supported_depths(maps, rays, config.filter_min_plane_support)
         self._write_maps(index, "geometric", maps)
         previews.write_preview(self.dense / "stereo" / "previews" / f"{self.views[index].name}.png",
                                self._image(index).gray.cpu().numpy(), maps.depth.cpu().numpy(), maps.normal.cpu().numpy())
