@@ -34,10 +34,11 @@ RESULTS = REPO / "benchmarks" / "results"
 SETS = {
     "theater": ["--scene", "theater", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
     "chapel": ["--scene", "chapel", "--seed", "0", "--num-views", "40", "--photo-size", "800", "1600"],
+    "town_hall": ["--scene", "town_hall", "--seed", "0", "--num-views", "40", "--photo-size", "640", "1280"],
 }
 SETS.update({f"{name}-one-camera": SETS[name] + ["--one-camera"] for name in list(SETS)})
-"""The issue's set (40 photos, 800-1600 px), a building the tests do not pose (Done when: 640 px and
-larger), and both from one camera, as one photographer's photos are."""
+"""The issue's set (40 photos, 800-1600 px), two buildings the tests do not pose (Done when: 640 px and
+larger; the town hall's set is new on 2026-12-24), and each from one camera, as one photographer's photos are."""
 DEFAULT_SETS = ["theater", "chapel"]
 PROCESS_FLAGS = {name: ["--camera-mode", "single"] for name in SETS if name.endswith("-one-camera")}
 """ns-process-data flags per set beyond the defaults: one camera, one set of intrinsics."""

@@ -58,6 +58,9 @@ class ProcessImages:
         masks_folder = self.masks if self.masks is not None else photo_files.default_masks_folder(photos_folder)
         photos = photo_files.find_photos(photos_folder, masks_folder)
         workspace.check_output_folder(self.output_dir, photos_folder, photos, self.overwrite)
+        hint = one_camera_hint(photos, self.camera_mode)
+        if hint:
+            print(hint)
         self._pose_and_write(photos_folder, photos)
         self._add_dense_points()
         print(f"done: train with  ns-train cpast-fast --data {self.output_dir}{self._train_flags()}")
@@ -92,6 +95,19 @@ class ProcessImages:
         from cpast_dataparser.process_data import dense
 
         return "" if (self.output_dir / "dense" / "fused.ply").is_file() else f" {dense.SPARSE_GEOMETRY_FLAG}"
+
+
+def one_camera_hint(photos: List[Photo], camera_mode: str) -> Optional[str]:
+    """A note suggesting --camera-mode single when every photo has one size (one camera's, likely) and
+    each has its own camera: shared intrinsics pose such sets far more accurately (docs/sfm.md)."""
+    from cpast_dataparser.process_data.mapping import MIN_PHOTOS_PER_PRINCIPAL_POINT
+
+    sizes = {photo.size for photo in photos}
+    if camera_mode != "per-image" or len(sizes) != 1 or len(photos) < MIN_PHOTOS_PER_PRINCIPAL_POINT:
+        return None
+    width, height = sizes.pop()
+    return (f"note: all {len(photos)} photos are {width} x {height} px; if one camera took them, --camera-mode single "
+            "poses them more accurately (one set of intrinsics, its principal point refined)")
 
 
 @dataclass

@@ -45,6 +45,9 @@ The procedure follows NeuralRecon-W's evaluation (Sun et al. 2022, utils/eval_me
    Given the workspace the mesh was trained on, also over the gt samples a color photo sees
    ("seen_by_color": inside it, not hidden by the gt surface; photo_visibility.py) and the rest
    ("gray_only"): measured color against the field's extrapolation.
+8. Alignment (optional, `refine_alignment`). Before all of the above the prediction can be moved onto
+   the gt by a similarity ICP of its samples inside the region (icp_alignment.py), as Tanks and
+   Temples refines its alignment: for a mesh in a frame only roughly aligned to the gt's.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from cpast_studio.evaluation.crop_region import CropBox, crop_mesh
+from cpast_studio.evaluation.icp_alignment import STAGES as ICP_STAGES
+from cpast_studio.evaluation.icp_alignment import refine_alignment as refine_alignment_icp
 from cpast_studio.utils.colors import COLORED_THRESHOLD
 from cpast_studio.utils.errors import CpastUserError
 
@@ -73,6 +78,8 @@ NEIGHBOURS = 8
 """Nearest face centroids tried first per size class."""
 MAX_SIZE_CLASSES = 12
 """Faces smaller than 1/2^11 of the largest share the last size class."""
+ALIGNMENT_SAMPLES = 20_000
+"""Prediction samples --refine-alignment fits the similarity to: 7 unknowns, and a few seconds per ICP step."""
 
 
 @dataclass
@@ -304,13 +311,14 @@ def evaluate_meshes(
     width_source: str = "--width", num_samples: int = 100_000, crop_margin: Optional[float] = 0.05,
     eval_box: Optional[dict] = None, eval_box_source: str = "evaluation box",
     auc_max: Optional[float] = None, auc_steps: int = 100, colored_threshold: float = COLORED_THRESHOLD, seed: int = 0,
-    seen_by_color: Optional[Callable[[np.ndarray, float], np.ndarray]] = None,
+    seen_by_color: Optional[Callable[[np.ndarray, float], np.ndarray]] = None, refine_alignment: bool = False,
 ) -> dict:
     """All scores as a JSON-ready dict. `thresholds` in world units override `relative_thresholds`
     (fractions of the width); `crop_margin` is a fraction of the width, None to not crop;
     `eval_box` (crop_region's JSON form) replaces the gt's oriented bounding box as the region;
     `width_source` and `eval_box_source` say where they came from. `seen_by_color(points [k, 3],
-    tolerance)` -> [k] bool, whether a color photo sees each gt sample, splits the color scores."""
+    tolerance)` -> [k] bool, whether a color photo sees each gt sample, splits the color scores.
+    `refine_alignment` first moves the prediction onto the gt by a similarity ICP (icp_alignment.py)."""
     oriented = trimesh.bounds.oriented_bounds(gt) if width is None or eval_box is None else None  # ([4, 4], [3])
     if width is None:
         width, width_source = float(oriented[1].max()), "largest extent of the gt oriented bounding box"
@@ -323,11 +331,15 @@ def evaluate_meshes(
     if crop_margin is not None:
         margin = crop_margin * width
         crop = CropBox.around(*oriented, margin) if eval_box is None else CropBox.from_json(eval_box, margin, f"{eval_box_source} + margin")
+    gt_index = SurfaceIndex(gt)
+    alignment = None
+    if refine_alignment:
+        pred, alignment = aligned_to(pred, gt_index, crop, width, seed)
     pred_kept = pred if crop is None else crop_mesh(pred, crop, CROP_EDGE * width, "predicted")
     gt_kept = gt if crop is None else crop_mesh(gt, crop, CROP_EDGE * width, "ground-truth")
     gt_samples = sample_surface(gt_kept, num_samples, seed)
     pred_samples = sample_surface(pred_kept, num_samples, seed)
-    pred_distances, _, _ = SurfaceIndex(gt).closest_points(pred_samples.points, cap)  # [n]
+    pred_distances, _, _ = gt_index.closest_points(pred_samples.points, cap)  # [n]
     gt_distances, pred_faces, pred_points = SurfaceIndex(pred).closest_points(gt_samples.points, cap)  # [m]
 
     precision, recall, f1 = precision_recall_f1(pred_distances, gt_distances, threshold_values)
@@ -347,4 +359,22 @@ def evaluate_meshes(
         "num_samples": num_samples,
         "crop": None if crop is None else {**crop.to_json(), **kept},
         "color": color_scores(gt_samples.colors, pred_colors, matched, largest, colored_threshold, seen),
+        "alignment": alignment,
     }
+
+
+def aligned_to(pred: trimesh.Trimesh, gt_index: SurfaceIndex, crop: Optional[CropBox], width: float,
+               seed: int) -> tuple[trimesh.Trimesh, dict]:
+    """(the prediction moved onto the gt surface by a similarity ICP of its samples inside the
+    crop, the similarity and its fit as JSON)."""
+    kept = pred if crop is None else crop_mesh(pred, crop, CROP_EDGE * width, "predicted")
+    sources = sample_surface(kept, ALIGNMENT_SAMPLES, seed).points
+    try:
+        similarity, fit = refine_alignment_icp(sources, gt_index.closest_points, width)
+    except ValueError as error:
+        raise CpastUserError(f"--refine-alignment: the prediction is not roughly aligned with the ground truth ({error})") from error
+    moved = pred.copy()
+    moved.apply_transform(similarity.matrix())
+    return moved, {"method": "similarity ICP, prediction samples to their closest gt surface points",
+                   "distances": list(ICP_STAGES), "last_distance": ICP_STAGES[-1], "scale": similarity.scale,
+                   "rotation_deg": similarity.rotation_degrees(), "matrix": similarity.matrix().tolist(), **fit}

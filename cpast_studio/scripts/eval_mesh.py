@@ -75,6 +75,8 @@ class EvalMesh:
     """L1 chromaticity distance from gray above which a gt sample counts as colored (a red dome or a green copper spire, not stone)."""
     seed: int = 0
     """Seed of the surface sampling (the same for both meshes)."""
+    refine_alignment: bool = False
+    """Before scoring, move the prediction onto the gt by a similarity (scale, rotation, translation) ICP, as Tanks and Temples refines its alignment: for a mesh in a frame only roughly aligned to the gt, such as SfM's brought over by its cameras (within a few % of the width)."""
     data: Optional[Path] = None
     """The workspace the mesh was trained on: color scores also split by whether a color photo sees the gt sample (seen_by_color, gray_only)."""
     dataparser: str = "cpast-colmap"
@@ -154,6 +156,7 @@ class EvalMesh:
             crop_margin=self.crop_margin if self.crop else None, eval_box=eval_box,
             eval_box_source=f"evaluation box of {box_file}", auc_max=self.auc_max, auc_steps=self.auc_steps,
             colored_threshold=self.colored_threshold, seed=self.seed, seen_by_color=seen_by_color,
+            refine_alignment=self.refine_alignment,
         )
         return {"protocol": "cpast", **metrics}
 
@@ -167,6 +170,8 @@ class EvalMesh:
         for flag, value in checks.items():
             if value <= 0:
                 raise CpastUserError(f"{flag} must be positive, got {value}")
+        if self.refine_alignment and self.protocol == "neuralrecon-w":
+            raise CpastUserError("--refine-alignment is for --protocol cpast (NeuralRecon-W's protocol maps by config.yaml's sfm2gt)")
         if self.crop_margin < 0:
             raise CpastUserError(f"--crop-margin must be >= 0, got {self.crop_margin}")
 
@@ -184,8 +189,10 @@ def format_report(metrics: dict) -> str:
     lines = [
         f"pred {metrics['pred']}  vs  gt {metrics['gt']}",
         f"width {width['value']:.4g} ({width['source']}); {metrics['num_samples']} samples per mesh; {kept}",
-        f"{'threshold':>12} {'x width':>8} {'precision':>10} {'recall':>8} {'F1':>8}",
     ]
+    if metrics.get("alignment") is not None:
+        lines.append(_alignment_line(metrics["alignment"]))
+    lines.append(f"{'threshold':>12} {'x width':>8} {'precision':>10} {'recall':>8} {'F1':>8}")
     rows = zip(metrics["thresholds"], relative, metrics["precision"], metrics["recall"], metrics["f1"])
     for threshold, fraction, precision, recall, f1 in rows:
         lines.append(f"{threshold:>12.4g} {_number(fraction):>8} {precision:>10.2f} {recall:>8.2f} {f1:>8.2f}")
@@ -194,6 +201,12 @@ def format_report(metrics: dict) -> str:
                  f"{auc['precision']:>10.2f} {auc['recall']:>8.2f} {auc['f1']:>8.2f}")
     lines.extend(_color_lines(metrics["color"]))
     return "\n".join(lines)
+
+
+def _alignment_line(alignment: dict) -> str:
+    return (f"alignment refined by ICP: scale {alignment['scale']:.4f}, rotation {alignment['rotation_deg']:.2f} deg; "
+            f"it moved the prediction by {alignment['median_shift']:.2%} of the width (median), after it "
+            f"{alignment['paired_share']:.1%} of its samples lie within {alignment['last_distance']:.0%} of the width of the gt")
 
 
 def _color_lines(color: dict) -> list:

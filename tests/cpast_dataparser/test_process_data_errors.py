@@ -114,3 +114,19 @@ def test_ns_train_on_photos_without_a_model_says_to_run_ns_process_data(capsys, 
     line = error_line(capsys, monkeypatch, train_script.entrypoint, "cpast-fast", "--data", photos, "--vis", "none")
     assert "no COLMAP sparse model found" in line
     assert f"run `ns-process-data images --data {photos} --output-dir {photos}-workspace`" in line
+
+
+def test_photos_of_one_size_get_the_one_camera_note(capsys, monkeypatch, tmp_path):
+    names = [f"scan_{index:02d}.png" for index in range(10)]
+    noise_photos(tmp_path / "photos", names)
+    monkeypatch.setattr(sys, "argv", ["ns-process-data", "images", "--data", str(tmp_path / "photos"), "--output-dir", str(tmp_path / "out")])
+    with pytest.raises(SystemExit):  # noise: nothing to pose
+        command.entrypoint()
+    assert "note: all 10 photos are 200 x 150 px; if one camera took them, --camera-mode single" in capsys.readouterr().out
+    from cpast_dataparser.process_data.photos import find_photos
+
+    photos = find_photos(tmp_path / "photos", None)
+    assert command.one_camera_hint(photos, "single") is None
+    assert command.one_camera_hint(photos[:9], "per-image") is None  # too few to refine a shared camera
+    noise_photos(tmp_path / "photos", ["scan_10.png"], size=(150, 200))
+    assert command.one_camera_hint(find_photos(tmp_path / "photos", None), "per-image") is None  # two sizes
