@@ -5,7 +5,7 @@ A mesh reconstructed from poses that SfM found is in SfM's frame; aligning its c
 true ones leaves the frame off where the cameras are (a scan's focal length trades against its
 distance, so camera centres are off along their axes while the surface they see is not).
 Tanks and Temples' evaluation refines its trajectory alignment the same way, by ICP with scale on
-the cropped clouds, before it scores (docs/sfm.md, 2026-12-24 section on the alignment).
+the cropped clouds, before it scores (docs/sfm.md, section "2026-12-24 (later)").
 """
 
 from __future__ import annotations
