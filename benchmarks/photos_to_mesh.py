@@ -35,6 +35,7 @@ import trimesh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "examples"))
 sys.path.insert(0, str(REPO / "benchmarks"))
+from dense_truth import accuracy  # noqa: E402
 from sfm import GENERATOR_FLAGS, PROCESS_FLAGS, SETS, photo_set, results_stem, run_info, write_results  # noqa: E402
 from synthetic.pose_errors import pose_errors  # noqa: E402
 
@@ -107,14 +108,13 @@ def points_within(points: np.ndarray, truth_folder: Path) -> dict:
     true surface: as they are, and after a similarity ICP of the points onto it."""
     scene = json.loads((truth_folder / "scene.json").read_text(encoding="utf-8"))
     width = scene["building_width"]
-    index = SurfaceIndex(trimesh.load(truth_folder / "gt_mesh.ply", process=False))
+    gt = trimesh.load(truth_folder / "gt_mesh.ply", process=False)
     points = points[CropBox.from_json(scene["eval_box"], 0.05 * width, "scored region").contains(points)]
-
-    def share(query):
-        return float(100 * np.mean(index.closest_points(query, POINT_THRESHOLD * width)[0] <= POINT_THRESHOLD * width))
     subset = np.random.default_rng(0).permutation(len(points))[:POINTS_FOR_ICP]
-    alignment, _ = refine_alignment(points[subset], index.closest_points, width)
-    return {"cameras": share(points), "icp": share(alignment.apply(points)), "icp_scale": alignment.scale}
+    alignment, _ = refine_alignment(points[subset], SurfaceIndex(gt).closest_points, width)
+    threshold = np.array([POINT_THRESHOLD * width])
+    return {"cameras": float(accuracy(points, gt, threshold)[0]), "icp": float(accuracy(alignment.apply(points), gt, threshold)[0]),
+            "icp_scale": alignment.scale}
 
 
 def photos_route(folder: Path, work: Path, name: str, times: Optional[dict]) -> dict:
