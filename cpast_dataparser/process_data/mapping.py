@@ -5,7 +5,9 @@ group of them at once.
 Repetitive facades (rows of windows, courses of ashlar) give photo pairs whose verified matches
 are consistent but wrong (one window over): COLMAP's mapper can register a photo on them, and
 its reprojection errors do not show it, as bundle adjustment fitted it to those matches. The
-photo's other verified pairs do show it (docs/sfm.md).
+photo's other verified pairs do show it (docs/sfm.md). A side of a symmetric building posed onto
+another as a block hangs on one photo of the rest, and overlaps, in the model, photos whose
+matches with it do not confirm it.
 """
 
 from __future__ import annotations
@@ -13,9 +15,11 @@ from __future__ import annotations
 import sys
 from collections import Counter
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Tuple
 
-from cpast_dataparser.process_data.pair_agreement import agreeing_groups, pair_agreement, shares_by_image, verified_pairs
+from cpast_dataparser.process_data.covisibility import observed_points, posed_onto_others
+from cpast_dataparser.process_data.pair_agreement import (agreeing_links, blocks_hanging_on_one_photo, linked_groups, pair_agreement,
+                                                          confirmed_pairs, shares_by_image, verified_pairs)
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -89,14 +93,20 @@ def _options():
 def drop_disagreeing_photos(model, pairs: List):
     """`model` without the photos its strong verified pairs contradict: first those outside the
     largest group of photos that pairs the model agrees with link (a part joined on wrong pairs,
-    such as a wing posed mirrored), then, the worst first, those whose pairs agree less than
+    such as a wing posed mirrored) and the blocks of that group linked to the rest through one
+    photo only, posed onto other photos whose matches do not confirm it (a side of a symmetric
+    building posed onto another), then, the worst first, those whose pairs agree less than
     MIN_AGREEMENT; bundle-adjusted again if any was dropped."""
-    unlinked = _photos_outside_the_largest_group(model, pairs)
-    for name in unlinked:
+    unlinked, misplaced = _photos_outside_the_largest_group(model, pairs)
+    for name in unlinked + misplaced:
         model.deregister_frame(model.find_image_with_name(name).frame_id)
     if unlinked:
         print(f"warning: {len(unlinked)} photo(s) not linked to the others by matches the model agrees with, left out: "
               + ", ".join(unlinked), file=sys.stderr)
+    if misplaced:
+        print(f"warning: {len(misplaced)} photo(s) posed as a block onto other photos their matches do not confirm, linked "
+              "to the rest through one photo (a side of a symmetric building posed onto another), left out: " + ", ".join(misplaced),
+              file=sys.stderr)
     dropped: Dict[str, float] = {}
     counts = pair_agreement(model, pairs)  # no BA inside the loop: a pair's count stays what it is
     while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
@@ -110,19 +120,26 @@ def drop_disagreeing_photos(model, pairs: List):
     if dropped:
         print(f"warning: {len(dropped)} photo(s) posed where their verified matches disagree, left out: "
               + ", ".join(f"{name} ({share:.0%} agree)" for name, share in dropped.items()), file=sys.stderr)
-    if unlinked or dropped:
+    if unlinked or misplaced or dropped:
         _filter_points(model)  # a point left with two close views would go to infinity in the BA
         _bundle_adjust(model)
     return model
 
 
-def _photos_outside_the_largest_group(model, pairs: List) -> List[str]:
-    """Names of the registered photos outside the largest agreeing group (pair_agreement.py);
-    none when that group is too small to be the model (no strong pairs to judge by)."""
-    groups = agreeing_groups(model, pairs, MIN_AGREEMENT)
+def _photos_outside_the_largest_group(model, pairs: List) -> Tuple[List[str], List[str]]:
+    """Names of the registered photos outside the largest agreeing group, and of those in blocks of
+    it linked to the rest through one photo that the model poses onto other photos without
+    matches to confirm it (pair_agreement.py, covisibility.py); none when that group is too
+    small to be the model (no strong pairs to judge by)."""
+    links = agreeing_links(model, pairs, MIN_AGREEMENT)
+    groups = linked_groups(links)
     if not groups or len(groups[0]) < MIN_REGISTERED_PHOTOS:
-        return []
-    return sorted(set().union(*groups[1:]))
+        return [], []
+    largest = groups[0]
+    blocks = blocks_hanging_on_one_photo({name: links[name] for name in largest})
+    confirmed, points = confirmed_pairs(model, pairs, MIN_AGREEMENT), observed_points(model)
+    misplaced = [block for block in blocks if posed_onto_others(model, block, largest - block, confirmed, points)]
+    return sorted(set(links) - largest), sorted(set().union(*misplaced))
 
 
 def _filter_points(model) -> None:

@@ -39,14 +39,14 @@ def verified_pairs(database: Path):
     return pairs
 
 
-def pair_agreement(reconstruction, pairs) -> Dict[Tuple[str, str], Tuple[int, int]]:
-    """{(name 1, name 2): (agreeing matches, matches)} of the pairs of at least MIN_PAIR_INLIERS
+def pair_agreement(reconstruction, pairs, min_inliers: int = MIN_PAIR_INLIERS) -> Dict[Tuple[str, str], Tuple[int, int]]:
+    """{(name 1, name 2): (agreeing matches, matches)} of the pairs of at least min_inliers
     matches between registered images: how many of the pair's verified matches the model's poses
     and cameras agree with."""
     images = {reconstruction.images[i].name: reconstruction.images[i] for i in reconstruction.reg_image_ids()}
     counts = {}
     for first, second, points_first, points_second in pairs:
-        if first in images and second in images and len(points_first) >= MIN_PAIR_INLIERS:
+        if first in images and second in images and len(points_first) >= min_inliers:
             errors = _sampson_error_px(reconstruction, images[first], images[second], points_first, points_second)
             counts[(first, second)] = (int((errors < AGREEMENT_ERROR_PX).sum()), len(points_first))
     return counts
@@ -68,26 +68,56 @@ def shares_by_image(counts: Dict[Tuple[str, str], Tuple[int, int]]) -> Dict[str,
     return {name: agreeing[name] / total[name] for name in total}
 
 
-def agreeing_groups(reconstruction, pairs, min_share: float) -> List[Set[str]]:
-    """The registered images in groups linked by strong pairs whose matches the model agrees with
-    (at least min_share of them), largest first; an image without such a pair is a group alone."""
+def agreeing_links(reconstruction, pairs, min_share: float) -> Dict[str, Set[str]]:
+    """{name: the names linked to it} of the registered images: two are linked by a strong pair
+    whose matches the model agrees with (at least min_share of them)."""
     links = {reconstruction.images[i].name: set() for i in reconstruction.reg_image_ids()}
     for (first, second), (agree, matches) in pair_agreement(reconstruction, pairs).items():
         if agree >= min_share * matches:
             links[first].add(second)
             links[second].add(first)
+    return links
+
+
+def linked_groups(links: Dict[str, Set[str]]) -> List[Set[str]]:
+    """The images of agreeing_links in groups linked to each other, largest first; an image without
+    a link is a group alone."""
     groups, grouped = [], set()
     for start in links:
-        if start in grouped:
-            continue
-        group, frontier = {start}, [start]
-        while frontier:
-            for linked in links[frontier.pop()] - group:
-                group.add(linked)
-                frontier.append(linked)
-        groups.append(group)
-        grouped |= group
+        if start not in grouped:
+            groups.append(_linked_to(start, links))
+            grouped |= groups[-1]
     return sorted(groups, key=len, reverse=True)
+
+
+def blocks_hanging_on_one_photo(links: Dict[str, Set[str]]) -> List[Set[str]]:
+    """The parts of `links` (one linked group) of more than one image that are linked to the rest
+    only through one image (a cut vertex of the graph; a single link is such a tie too): photos
+    posed as a block. Without that image, every part but the largest is one. A single image is no
+    block."""
+    blocks = []
+    for hinge in links:
+        rest = {name: linked - {hinge} for name, linked in links.items() if name != hinge}
+        parts = linked_groups(rest)
+        blocks += [part for part in parts[1:] if len(part) > 1 and part not in blocks]
+    return blocks
+
+
+def confirmed_pairs(reconstruction, pairs, min_share: float) -> Set[frozenset]:
+    """The verified pairs of registered images, weak ones too, whose matches the model agrees with
+    (at least min_share of them), each a frozenset of two names."""
+    counts = pair_agreement(reconstruction, pairs, min_inliers=1)
+    return {frozenset(names) for names, (agree, matches) in counts.items() if agree >= min_share * matches}
+
+
+def _linked_to(start: str, links: Dict[str, Set[str]]) -> Set[str]:
+    """The images reachable from `start` through `links`."""
+    group, frontier = {start}, [start]
+    while frontier:
+        for linked in links[frontier.pop()] - group:
+            group.add(linked)
+            frontier.append(linked)
+    return group
 
 
 def _sampson_error_px(reconstruction, first, second, points_first, points_second) -> np.ndarray:

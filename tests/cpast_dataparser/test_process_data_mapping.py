@@ -1,9 +1,10 @@
-"""The checks of ns-process-data's mapping on a small exact model (8 cameras around a box of
-points, the verified matches their exact projections): a photo posed at the wrong place is
+"""The checks of ns-process-data's mapping on a small exact model (8 or 12 cameras around a box
+of points, the verified matches their exact projections): a photo posed at the wrong place is
 dropped by the agreement of its strong verified pairs, a group posed wrong as a block by the
-links between groups, weak wrong pairs drop nothing, the points are filtered after a drop, a
-shared camera's principal point is refined and a photo's own is not; and the pose errors of the
-benchmark survive the model's own similarity frame and single wrong poses."""
+links between groups, a block hanging on one photo by the overlap its matches do not confirm
+(and kept where they do), weak wrong pairs drop nothing, the points are filtered after a drop,
+a shared camera's principal point is refined and a photo's own is not; and the pose errors of
+the benchmark survive the model's own similarity frame and single wrong poses."""
 
 import sys
 from pathlib import Path
@@ -11,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cpast_dataparser.process_data.covisibility import observed_points, posed_onto_others, seen_share
 from cpast_dataparser.process_data.mapping import MIN_PHOTOS_PER_PRINCIPAL_POINT, drop_disagreeing_photos, refine_shared_principal_points
-from cpast_dataparser.process_data.pair_agreement import MIN_PAIR_INLIERS, image_agreement
+from cpast_dataparser.process_data.pair_agreement import MIN_PAIR_INLIERS, image_agreement, pair_agreement, shares_by_image
 from cpast_studio.utils.pycolmap_import import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples"))
@@ -71,6 +73,16 @@ def rotate_pose(model, name: str, degrees: float) -> None:
     model.frames[image.frame_id].rig_from_world = pycolmap.Rigid3d(turn, np.zeros(3)) * image.cam_from_world()
 
 
+def turn_as_a_block(model, names, degrees: float = 90.0) -> None:
+    """The world turned about the vertical for these cameras only, which moves them round the
+    building by -degrees (a wing posed onto another)."""
+    half = np.deg2rad(degrees) / 2
+    turn = pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([0.0, 0.0, np.sin(half), np.cos(half)])), np.zeros(3))
+    for name in names:
+        image = model.find_image_with_name(name)
+        model.frames[image.frame_id].rig_from_world = image.cam_from_world() * turn
+
+
 def test_a_photo_posed_at_the_wrong_place_is_dropped(capsys):
     rng = np.random.default_rng(0)
     model, points = exact_model(rng)
@@ -97,14 +109,78 @@ def test_a_group_joined_on_weak_pairs_and_posed_wrong_is_dropped(capsys):
     for first, second, points_first, points_second in verified_pairs(model, points, rng):
         keep = MIN_PAIR_INLIERS - 1 if len({first, second} & wing) == 1 else len(points_first)  # weak across the join
         pairs.append((first, second, points_first[:keep], points_second[:keep]))
-    turn = pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])), np.zeros(3))
-    for name in wing:  # the world turned 90 degrees about the vertical, for these cameras only
-        image = model.find_image_with_name(name)
-        model.frames[image.frame_id].rig_from_world = image.cam_from_world() * turn
+    turn_as_a_block(model, wing)
     assert all(share > 0.99 for share in image_agreement(model, pairs).values())
     drop_disagreeing_photos(model, pairs)
     assert sorted(model.images[i].name for i in model.reg_image_ids()) == [f"img_{i}.png" for i in range(5)]
     assert "3 photo(s) not linked" in capsys.readouterr().err
+
+
+def tied_by(model, true_pairs, block: set, ties: list, rng) -> list:
+    """verified_pairs of the true model (`true_pairs`) where the pairs across `block`'s border
+    keep MIN_PAIR_INLIERS - 1 matches except the `ties` (pairs of names), whose 200 matches are
+    `model`'s own projections (bundle adjustment fitted the model to them, right or wrong)."""
+    pairs = []
+    for first, second, points_first, points_second in true_pairs:
+        if len({first, second} & block) != 1:
+            pairs.append((first, second, points_first, points_second))
+        elif {first, second} in [set(tie) for tie in ties]:
+            shared = rng.uniform(-2, 2, (200, 3))
+            pairs.append((first, second, project(model, first, shared), project(model, second, shared)))
+        else:
+            pairs.append((first, second, points_first[:MIN_PAIR_INLIERS - 1], points_second[:MIN_PAIR_INLIERS - 1]))
+    return pairs
+
+
+BLOCK = {"img_9.png", "img_10.png", "img_11.png"}  # of 12 photos at azimuths -60 to 60 degrees: the last three
+
+
+def block_model(turn_degrees: float, rng, ties=(("img_8.png", "img_9.png"),)):
+    """(12-photo exact model with BLOCK turned by turn_degrees as a block and sparse points seen by
+    all, its verified pairs): BLOCK tied to the rest by the strong pairs `ties` and weak true ones."""
+    model, points = exact_model(rng, 12)
+    true_pairs = verified_pairs(model, points, rng)
+    turn_as_a_block(model, BLOCK, turn_degrees)
+    add_points(model, points, [{model.images[i].name: 0.0 for i in model.reg_image_ids()}] * len(points))
+    return model, tied_by(model, true_pairs, BLOCK, list(ties), rng)
+
+
+ONE_PAIR = (("img_8.png", "img_9.png"),)
+TWO_PAIRS_TO_ONE_PHOTO = (("img_8.png", "img_9.png"), ("img_8.png", "img_10.png"))
+
+
+@pytest.mark.parametrize("turn_degrees, ties, dropped", [(98.2, ONE_PAIR, True), (98.2, TWO_PAIRS_TO_ONE_PHOTO, True),
+                                                         (0.0, ONE_PAIR, False)])
+def test_a_block_hanging_on_one_photo_goes_where_the_model_poses_it_onto_photos_that_contradict_it(capsys, turn_degrees, ties, dropped):
+    """Photos 9-11 (azimuths 38-60 degrees) tied to the rest by strong pairs to photo 8 that the
+    model agrees with (the group check links them) and weak ones. Turned onto photos 0-2 (a side of
+    a symmetric building posed onto another) they overlap them there, and their weak true matches
+    disagree: they go. Where they belong, the weak matches of the photos they overlap agree: they stay."""
+    model, pairs = block_model(turn_degrees, np.random.default_rng(6), ties)
+    assert all(share > 0.99 for share in image_agreement(model, pairs).values())  # the strong pairs agree
+    drop_disagreeing_photos(model, pairs)
+    kept = sorted(model.images[i].name for i in model.reg_image_ids())
+    assert kept == sorted(f"img_{i}.png" for i in range(9 if dropped else 12))
+    assert ("3 photo(s) posed as a block onto other photos their matches do not confirm" in capsys.readouterr().err) == dropped
+
+
+def test_a_block_overlapping_the_others_with_confirming_matches_is_not_posed_onto_them():
+    model, _ = block_model(98.2, np.random.default_rng(6))
+    others = {model.images[i].name for i in model.reg_image_ids()} - BLOCK
+    seen = observed_points(model)
+    assert seen_share(model, seen["img_9.png"], "img_9.png", "img_0.png") > 0.9  # turned onto photo 0
+    assert seen_share(model, seen["img_9.png"], "img_9.png", "img_8.png") < 0.1  # 109 degrees apart now
+    assert posed_onto_others(model, BLOCK, others, set(), seen)
+    every_pair = {frozenset((first, second)) for first in BLOCK for second in others}
+    assert not posed_onto_others(model, BLOCK, others, every_pair, seen)
+
+
+def test_one_photo_on_one_strong_pair_stays(capsys):
+    rng = np.random.default_rng(7)
+    model, points = exact_model(rng)
+    pairs = tied_by(model, verified_pairs(model, points, rng), {"img_7.png"}, [("img_6.png", "img_7.png")], rng)
+    drop_disagreeing_photos(model, pairs)
+    assert model.num_reg_images() == NUM_VIEWS and "left out" not in capsys.readouterr().err
 
 
 def add_points(model, points: np.ndarray, seen_by: list) -> list:
@@ -138,7 +214,7 @@ def test_after_a_drop_the_observations_the_model_no_longer_explains_are_deleted(
     assert model.compute_mean_reprojection_error() < 1.0
 
 
-def test_weak_wrong_pairs_do_not_drop_a_right_photo(capsys, monkeypatch):
+def test_weak_wrong_pairs_do_not_drop_a_right_photo(capsys):
     """SIFT's loose ratio test verifies many weak wrong pairs (one window over): here img_3 has
     right pairs of 60 matches with its neighbours and wrong ones just under MIN_PAIR_INLIERS with
     the far photos. The check judges by the strong pairs, so the right pose stays."""
@@ -158,8 +234,8 @@ def test_weak_wrong_pairs_do_not_drop_a_right_photo(capsys, monkeypatch):
     assert image_agreement(model, pairs)["img_3.png"] > 0.99
     drop_disagreeing_photos(model, pairs)
     assert model.num_reg_images() == NUM_VIEWS and "disagree" not in capsys.readouterr().err
-    monkeypatch.setattr("cpast_dataparser.process_data.pair_agreement.MIN_PAIR_INLIERS", 1)
-    assert image_agreement(model, pairs)["img_3.png"] < 0.5  # the weak pairs are wrong: counted, they would drop it
+    counted = shares_by_image(pair_agreement(model, pairs, min_inliers=1))
+    assert counted["img_3.png"] < 0.5  # the weak pairs are wrong: counted, they would drop it
 
 
 def test_pose_errors_after_a_similarity_and_with_a_wrong_pose():
