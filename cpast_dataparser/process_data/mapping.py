@@ -97,7 +97,7 @@ def drop_disagreeing_photos(model, pairs: List):
     photo only, posed onto other photos whose matches do not confirm it (a side of a symmetric
     building posed onto another), then, the worst first, those whose pairs agree less than
     MIN_AGREEMENT; bundle-adjusted again if any was dropped."""
-    unlinked, misplaced = _photos_outside_the_largest_group(model, pairs)
+    unlinked, misplaced = _unlinked_and_misplaced_photos(model, pairs)
     for name in unlinked + misplaced:
         model.deregister_frame(model.find_image_with_name(name).frame_id)
     if unlinked:
@@ -126,7 +126,7 @@ def drop_disagreeing_photos(model, pairs: List):
     return model
 
 
-def _photos_outside_the_largest_group(model, pairs: List) -> Tuple[List[str], List[str]]:
+def _unlinked_and_misplaced_photos(model, pairs: List) -> Tuple[List[str], List[str]]:
     """Names of the registered photos outside the largest agreeing group, and of those in blocks of
     it linked to the rest through one photo that the model poses onto other photos without
     matches to confirm it (pair_agreement.py, covisibility.py); none when that group is too
