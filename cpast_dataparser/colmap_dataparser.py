@@ -235,12 +235,12 @@ class ColmapDataParser(DataParser):
         if not self.config.cache or not vis_path.is_file():
             return read_visibility(vis_path, num_points, len(dense_names), cap)
         key = load_cache.cache_key(load_cache.file_stamp(vis_path), num_points, dense_names, cap)
-        path = load_cache.cache_folder(self.config.data) / f"vis_{key}.npz"
-        stored = load_cache.read_arrays(path)
+        path = load_cache.cache_folder(self.config.data) / f"vis_{load_cache.cache_key(str(vis_path.resolve()), cap)}.npz"
+        stored = load_cache.read_entry(path, key)
         if stored is not None and len(stored["offsets"]) == len(dense_names) + 1 and stored["offsets"][-1] == len(stored["point_indices"]):
             return PointVisibility(num_points, stored["offsets"], stored["point_indices"])
         visibility = read_visibility(vis_path, num_points, len(dense_names), cap)
-        load_cache.write_arrays(path, offsets=visibility.offsets, point_indices=visibility.point_indices)
+        load_cache.write_entry(path, key, offsets=visibility.offsets, point_indices=visibility.point_indices)
         return visibility
 
     def _dense_model_folder(self, model: colmap_model.SparseModel) -> Path:

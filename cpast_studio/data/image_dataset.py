@@ -89,12 +89,13 @@ def _cached_image(cache: Path, image_path: Path, mask_path: Optional[Path], came
     camera = [int(cameras.width[index]), int(cameras.height[index]), cameras.intrinsics_matrix(index).tolist(),
               cameras.distortion_params[index].tolist()]
     stamps = load_cache.file_stamp(image_path), load_cache.file_stamp(mask_path)
-    path = cache / "photos" / f"{load_cache.cache_key(*stamps, camera, is_gray, list(ignored_labels))}.npz"
-    stored = load_cache.read_arrays(path)
+    key = load_cache.cache_key(*stamps, camera, is_gray, list(ignored_labels))
+    path = cache / "photos" / f"{load_cache.cache_key(str(Path(image_path).resolve()), camera[:2])}.npz"  # the photo at its size
+    stored = load_cache.read_entry(path, key)
     if stored is not None and stored["rgb"].shape == (camera[1], camera[0], 3):
         return LoadedImage(rgb=stored["rgb"], valid=stored["valid"], num_masked=int(stored["num_masked"]))
     image = load_image(image_path, mask_path, cameras, index, is_gray, ignored_labels)
-    load_cache.write_arrays(path, rgb=image.rgb, valid=image.valid, num_masked=np.array(image.num_masked))
+    load_cache.write_entry(path, key, rgb=image.rgb, valid=image.valid, num_masked=np.array(image.num_masked))
     return image
 
 

@@ -1,10 +1,11 @@
 """The load's cache beside the workspace (`<data>/cpast_cache/`): what a second run on the same
 photos would compute again (undistorted resized photos, gray flags, dense per-image lists) is read back instead.
 
-An entry is named by a key over everything it was computed from, the files' size and
-modification time included: a changed photo, mask or camera makes a new key, so a stale entry
-is never read (it stays on disk until the folder is deleted). A workspace that cannot be
-written to just goes uncached."""
+An entry is named for what it serves (a photo at its size, a visibility file) and holds the key
+of everything it was computed from, the files' size and modification time included: a changed
+photo, mask or camera (a workspace processed again) is computed again and replaces its entry,
+so the folder does not grow run after run. A workspace that cannot be written to just goes
+uncached."""
 
 from __future__ import annotations
 
@@ -55,6 +56,19 @@ def read_arrays(path: Path) -> Optional[Dict[str, np.ndarray]]:
 def write_arrays(path: Path, **arrays: np.ndarray) -> None:
     """Write an .npz atomically (a reader never sees half a file); on any OS error, warn and go on."""
     _write_atomically(path, lambda file: np.savez(file, **arrays))
+
+
+def read_entry(path: Path, key: str) -> Optional[Dict[str, np.ndarray]]:
+    """The arrays of the entry at `path` if they were computed from `key` (write_entry), else None."""
+    stored = read_arrays(path)
+    if stored is None or "key" not in stored or str(stored.pop("key")) != key:
+        return None
+    return stored
+
+
+def write_entry(path: Path, key: str, **arrays: np.ndarray) -> None:
+    """write_arrays, with the key of what they were computed from."""
+    write_arrays(path, key=np.array(key), **arrays)
 
 
 def read_json(path: Path) -> dict:

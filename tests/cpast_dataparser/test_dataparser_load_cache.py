@@ -52,3 +52,4 @@ def test_dense_lists_are_read_back_until_the_vis_file_changes(tmp_path):
     changed = parse(root).metadata[MetadataKey.DENSE_POINTS]
     image = [path.name for path in parse(root).image_filenames].index(DENSE_NAMES[0])
     assert changed.indices_visible_from(image).tolist() == [0, 1, 2, 3, 4]
+    assert len(list(cache_folder(root).glob("vis_*.npz"))) == 1  # the new lists replaced the old ones

@@ -45,8 +45,10 @@ def test_photos_are_read_back_from_the_cache_until_they_change(tmp_path):
     write_image(paths[1], np.full((24, 32, 3), 30, np.uint8))
     os.utime(paths[1], ns=(stamp + 10**9, stamp + 10**9))
     assert [int(image.rgb[0, 0, 0]) for image in load_split_images(outputs_for(paths), "test", cache)] == [77, 30]
+    assert sorted((cache / "photos").glob("*.npz")) == entries  # the changed photo's entry replaced, not added to
     distorted = load_split_images(outputs_for(paths, k1=0.1), "test", cache)  # another camera: loaded again
     assert int(distorted[0].rgb[12, 16, 0]) == 10 and not distorted[0].valid.all()
+    assert len(list((cache / "photos").glob("*.npz"))) == 2  # a camera of the same size (SfM run again) replaces too
 
 
 def test_without_a_cache_nothing_is_written(tmp_path):
