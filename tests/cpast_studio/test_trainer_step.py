@@ -26,3 +26,16 @@ def test_training_reads_from_the_device_once_per_logged_step(tmp_path):
     (op, place), = reads.places  # one place in the loop reads from the device: `read_scalars`
     assert op == "tolist" and place.startswith(trainer_module.__file__)
     assert reads.places[(op, place)] == 4  # at steps 0, 5, 10 and the last, 11: losses, metrics and skip counts in one copy
+
+
+
+def test_seeding_turns_deterministic_algorithms_on_and_off():
+    """seed_everything sets torch's flag through a private call (why: its comment): a torch
+    without it fails here, not silently in a resumed run."""
+    try:
+        trainer_module.seed_everything(0, deterministic=True)
+        assert torch.are_deterministic_algorithms_enabled() and torch.is_deterministic_algorithms_warn_only_enabled()
+        trainer_module.seed_everything(0, deterministic=False)
+        assert not torch.are_deterministic_algorithms_enabled()
+    finally:
+        torch.use_deterministic_algorithms(False)
