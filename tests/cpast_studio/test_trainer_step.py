@@ -28,7 +28,6 @@ def test_training_reads_from_the_device_once_per_logged_step(tmp_path):
     assert reads.places[(op, place)] == 4  # at steps 0, 5, 10 and the last, 11: losses, metrics and skip counts in one copy
 
 
-
 def test_seeding_turns_deterministic_algorithms_on_and_off():
     """seed_everything sets torch's flag through a private call (why: its comment): a torch
     without it fails here, not silently in a resumed run."""
