@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Dict, List, Tuple
 
 from cpast_dataparser.process_data.covisibility import observed_points, posed_onto_others
-from cpast_dataparser.process_data.pair_agreement import (agreeing_links, blocks_hanging_on_one_photo, linked_groups, pair_agreement,
-                                                          confirmed_pairs, shares_by_image, verified_pairs)
+from cpast_dataparser.process_data.pair_agreement import (agreeing_links, blocks_hanging_on_one_photo, confirmed_pairs, linked_groups,
+                                                          pair_agreement, shares_by_image, strong_pairs, verified_pairs)
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -97,7 +97,8 @@ def drop_disagreeing_photos(model, pairs: List):
     photo only, posed onto other photos whose matches do not confirm it (a side of a symmetric
     building posed onto another), then, the worst first, those whose pairs agree less than
     MIN_AGREEMENT; bundle-adjusted again if any was dropped."""
-    unlinked, misplaced = _unlinked_and_misplaced_photos(model, pairs)
+    counts = pair_agreement(model, pairs, min_inliers=1)  # no BA before the drops end: a pair's count stays what it is
+    unlinked, misplaced = _unlinked_and_misplaced_photos(model, counts)
     for name in unlinked + misplaced:
         model.deregister_frame(model.find_image_with_name(name).frame_id)
     if unlinked:
@@ -108,7 +109,7 @@ def drop_disagreeing_photos(model, pairs: List):
               "to the rest through one photo (a side of a symmetric building posed onto another), left out: " + ", ".join(misplaced),
               file=sys.stderr)
     dropped: Dict[str, float] = {}
-    counts = pair_agreement(model, pairs)  # no BA inside the loop: a pair's count stays what it is
+    counts = {names: count for names, count in strong_pairs(counts).items() if not set(names) & set(unlinked + misplaced)}
     while model.num_reg_images() > MIN_REGISTERED_PHOTOS:
         agreement = shares_by_image(counts)
         worst = min(agreement, key=agreement.get, default=None)
@@ -126,20 +127,24 @@ def drop_disagreeing_photos(model, pairs: List):
     return model
 
 
-def _unlinked_and_misplaced_photos(model, pairs: List) -> Tuple[List[str], List[str]]:
+def _unlinked_and_misplaced_photos(model, counts: Dict[Tuple[str, str], Tuple[int, int]]) -> Tuple[List[str], List[str]]:
     """Names of the registered photos outside the largest agreeing group, and of those in blocks of
     it linked to the rest through one photo that the model poses onto other photos without
     matches to confirm it (pair_agreement.py, covisibility.py); none when that group is too
-    small to be the model (no strong pairs to judge by)."""
-    links = agreeing_links(model, pairs, MIN_AGREEMENT)
+    small to be the model (no strong pairs to judge by). `counts`: pair_agreement's of every
+    verified pair."""
+    links = agreeing_links(model, counts, MIN_AGREEMENT)
     groups = linked_groups(links)
     if not groups or len(groups[0]) < MIN_REGISTERED_PHOTOS:
         return [], []
     largest = groups[0]
+    unlinked = sorted(set(links) - largest)
     blocks = blocks_hanging_on_one_photo({name: links[name] for name in largest})
-    confirmed, points = confirmed_pairs(model, pairs, MIN_AGREEMENT), observed_points(model)
+    if not blocks:
+        return unlinked, []
+    confirmed, points = confirmed_pairs(counts, MIN_AGREEMENT), observed_points(model)
     misplaced = [block for block in blocks if posed_onto_others(model, block, largest - block, confirmed, points)]
-    return sorted(set(links) - largest), sorted(set().union(*misplaced))
+    return unlinked, sorted(set().union(*misplaced))
 
 
 def _filter_points(model) -> None:

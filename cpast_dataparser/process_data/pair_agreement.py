@@ -68,11 +68,16 @@ def shares_by_image(counts: Dict[Tuple[str, str], Tuple[int, int]]) -> Dict[str,
     return {name: agreeing[name] / total[name] for name in total}
 
 
-def agreeing_links(reconstruction, pairs, min_share: float) -> Dict[str, Set[str]]:
+def strong_pairs(counts: Dict[Tuple[str, str], Tuple[int, int]]) -> Dict[Tuple[str, str], Tuple[int, int]]:
+    """The pairs of pair_agreement's counts with at least MIN_PAIR_INLIERS matches."""
+    return {names: count for names, count in counts.items() if count[1] >= MIN_PAIR_INLIERS}
+
+
+def agreeing_links(reconstruction, counts: Dict[Tuple[str, str], Tuple[int, int]], min_share: float) -> Dict[str, Set[str]]:
     """{name: the names linked to it} of the registered images: two are linked by a strong pair
-    whose matches the model agrees with (at least min_share of them)."""
+    of `counts` (pair_agreement's) whose matches the model agrees with (at least min_share of them)."""
     links = {reconstruction.images[i].name: set() for i in reconstruction.reg_image_ids()}
-    for (first, second), (agree, matches) in pair_agreement(reconstruction, pairs).items():
+    for (first, second), (agree, matches) in strong_pairs(counts).items():
         if agree >= min_share * matches:
             links[first].add(second)
             links[second].add(first)
@@ -103,10 +108,9 @@ def blocks_hanging_on_one_photo(links: Dict[str, Set[str]]) -> List[Set[str]]:
     return blocks
 
 
-def confirmed_pairs(reconstruction, pairs, min_share: float) -> Set[frozenset]:
-    """The verified pairs of registered images, weak ones too, whose matches the model agrees with
-    (at least min_share of them), each a frozenset of two names."""
-    counts = pair_agreement(reconstruction, pairs, min_inliers=1)
+def confirmed_pairs(counts: Dict[Tuple[str, str], Tuple[int, int]], min_share: float) -> Set[frozenset]:
+    """The pairs of `counts` (pair_agreement's of every verified pair, weak ones too) whose matches
+    the model agrees with (at least min_share of them), each a frozenset of two names."""
     return {frozenset(names) for names, (agree, matches) in counts.items() if agree >= min_share * matches}
 
 
