@@ -1,6 +1,7 @@
 """Incremental mapping of an archival photo set: COLMAP's mapper, its largest model kept, and
 the photos it posed where their own verified matches disagree taken out again, a wrongly joined
-group of them at once.
+group of them at once, and those posed at another scale than the rest; then the model's tracks
+completed (track_completion.py).
 
 Repetitive facades (rows of windows, courses of ashlar) give photo pairs whose verified matches
 are consistent but wrong (one window over): COLMAP's mapper can register a photo on them, and
@@ -17,9 +18,13 @@ from collections import Counter
 from pathlib import Path
 from typing import Dict, List, Tuple
 
+import numpy as np
+
+from cpast_dataparser.process_data import track_completion
 from cpast_dataparser.process_data.covisibility import observed_points, posed_onto_others
 from cpast_dataparser.process_data.pair_agreement import (agreeing_links, blocks_hanging_on_one_photo, confirmed_pairs, linked_groups,
                                                           pair_agreement, shares_by_image, strong_pairs, verified_pairs)
+from cpast_dataparser.process_data.photos import Photo
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -30,23 +35,68 @@ RANDOM_SEED = 0
 MIN_PHOTOS_PER_PRINCIPAL_POINT = 10
 """Posed photos a camera needs for its principal point to be refined: one photo cannot pin it, one
 lens's many photos can (docs/sfm.md, 2026-12-24)."""
+MAX_DEPTH_RATIO = 100.0
+"""A posed photo whose sparse points lie this many times nearer or farther than the median photo's
+is in a part of the model that bundle adjustment shrank or blew up: one theater draw held 33 photos
+within 1e-4 units of each other and 6 at 10-20 units, joined by a few tracks (docs/sfm.md,
+2026-12-24 (late)); right photos of a building differ by a few times."""
 MIN_AGREEMENT = 0.6
 """A posed photo whose strong verified pairs with the other posed photos agree with the model less
 than this is dropped: on the textured theater correct poses agree with 61-100% of them, wrong
 ones with a quarter to a half (docs/sfm.md)."""
 
 
-def map_photos(database: Path, photos_folder: Path, work_dir: Path, num_photos: int):
-    """The model with the most posed photos, without the photos its verified pairs contradict."""
+def map_photos(database: Path, photos_folder: Path, work_dir: Path, photos: List[Photo]):
+    """The model with the most posed photos, without the photos its verified pairs contradict, its
+    tracks completed."""
     models = pycolmap.incremental_mapping(database, photos_folder, work_dir / "models", _options())
     largest = max(models.values(), key=lambda model: model.num_reg_images(), default=None)
     if largest is None or largest.num_reg_images() < MIN_REGISTERED_PHOTOS:
         raise CpastUserError(
-            f"{photos_folder}: COLMAP could not pose any two of the {num_photos} photos (too few features matched "
+            f"{photos_folder}: COLMAP could not pose any two of the {len(photos)} photos (too few features matched "
             "between them); it needs photos of the same building from overlapping viewpoints.")
     if len(models) > 1:
         print(f"  {len(models)} separate models; the largest, with {largest.num_reg_images()} photos, is kept")
-    return refine_shared_principal_points(drop_disagreeing_photos(largest, verified_pairs(database)))
+    checked = drop_disagreeing_photos(drop_photos_at_another_scale(largest), verified_pairs(database))
+    return refine_shared_principal_points(complete_tracks(checked, photos))
+
+
+def drop_photos_at_another_scale(model):
+    """`model` without the posed photos whose sparse points lie MAX_DEPTH_RATIO times nearer or
+    farther than the median photo's, scaled back to a normal extent if any was dropped."""
+    depths = {}  # name: median depth of the photo's sparse points
+    for image_id in model.reg_image_ids():
+        image = model.images[image_id]
+        points = [model.points3D[point.point3D_id].xyz for point in image.points2D if point.has_point3D()]
+        if points:
+            depths[image.name] = float(np.median([(image.cam_from_world() * xyz)[2] for xyz in points]))
+    typical = float(np.median(list(depths.values()))) if depths else 0.0
+    off = sorted(name for name, depth in depths.items() if not typical / MAX_DEPTH_RATIO <= depth <= typical * MAX_DEPTH_RATIO)
+    if not off or len(off) > model.num_reg_images() - MIN_REGISTERED_PHOTOS:
+        return model
+    for name in off:
+        model.deregister_frame(model.find_image_with_name(name).frame_id)
+    _filter_points(model)
+    model.normalize()  # the photos kept may be the part that shrank
+    print(f"warning: {len(off)} photo(s) posed at another scale than the rest of the model (their points over "
+          f"{MAX_DEPTH_RATIO:.0f} times nearer or farther), left out: " + ", ".join(off), file=sys.stderr)
+    return model
+
+
+def complete_tracks(model, photos: List[Photo]):
+    """`model` with its sparse points looked for in the posed photos that miss them
+    (track_completion.py), bundle-adjusted after each round."""
+    by_name = {photo.name: photo for photo in photos}
+    added = []
+    for _ in range(track_completion.ROUNDS):
+        added.append(track_completion.add_observations(model, by_name))
+        if added[-1] == 0:
+            break
+        _bundle_adjust(model)
+    views = model.compute_mean_track_length() if model.num_points3D() else 0.0
+    print(f"  tracks completed: {sum(added):,} observations found in the posed photos ({', '.join(f'{n:,}' for n in added)} "
+          f"a round), {views:.1f} photos a sparse point")
+    return model
 
 
 def refine_shared_principal_points(model):

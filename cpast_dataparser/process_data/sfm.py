@@ -1,6 +1,7 @@
 """Structure from motion with pycolmap on the CPU (docs/sfm.md): SIFT on contrast-equalized gray
 copies of the photos (masks honored), exhaustive matching, incremental mapping; the largest
-model is kept, without the photos its verified matches contradict."""
+model is kept, without the photos its verified matches contradict, its tracks completed by
+patch matching."""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ def reconstruct(photos_folder: Path, photos: List[Photo], work_dir: Path, camera
         print("[2/3] matching every pair of photos")
         pycolmap.match_exhaustive(database, matching_options=features.matching_options(), device=pycolmap.Device.cpu)
         print("[3/3] incremental mapping")
-        model = mapping.map_photos(database, photos_folder, work_dir, len(photos))
+        model = mapping.map_photos(database, photos_folder, work_dir, photos)
     mapping.report(model, photos, photos_folder)
     return model
 

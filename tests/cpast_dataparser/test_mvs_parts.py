@@ -1,5 +1,6 @@
 """The parts of the dense stereo on tiny inputs: COLMAP's array files, source photos and depth
-ranges from the tracks, the starting planes from sparse points, and the plane-support filter."""
+ranges from the tracks, the starting planes from sparse points, the plane-support filter, and
+the photo-consistency cost of no hypotheses."""
 
 import numpy as np
 import pytest
@@ -8,9 +9,10 @@ import torch
 from cpast_dataparser.process_data.mvs import neighbours
 from cpast_dataparser.process_data.mvs.colmap_arrays import read_array, write_array
 from cpast_dataparser.process_data.mvs.patch_match import DepthNormalMap
+from cpast_dataparser.process_data.mvs.photo_consistency import CostOptions, PhotoConsistency
 from cpast_dataparser.process_data.mvs.plane_support_filter import keep_supported_depths, plane_support
 from cpast_dataparser.process_data.mvs.sparse_prior import planes_from_points
-from cpast_dataparser.process_data.mvs.views import StereoView
+from cpast_dataparser.process_data.mvs.views import StereoView, ViewImage
 from cpast_studio.utils.errors import CpastUserError
 
 
@@ -104,3 +106,19 @@ def test_plane_support_keeps_a_slanted_wall_and_drops_scattered_depths():
     dropped = kept.depth == 0
     assert torch.all(kept.normal[dropped] == 0) and torch.all(torch.isinf(kept.cost[dropped]))
     assert torch.equal(keep_supported_depths(maps, rays, min_support=0).depth, maps.depth)
+
+
+@pytest.mark.parametrize("with_source_depths", [False, True])
+def test_no_hypotheses_cost_nothing_and_do_not_fail(with_source_depths):
+    """A PatchMatch round can leave no pixel to score (a photo whose depth range its sparse points
+    barely span); the cost of nothing is empty, not an error."""
+    intrinsics = np.array([[40.0, 0, 16], [0, 40.0, 12], [0, 0, 1]])
+    images = [ViewImage(StereoView(name, 32, 24, intrinsics, np.c_[np.eye(3), [shift, 0.0, 0.0]]),
+                        torch.rand(24, 32, generator=torch.Generator().manual_seed(index)), torch.ones(24, 32, dtype=torch.bool))
+              for index, (name, shift) in enumerate((("reference", 0.0), ("source", -0.2)))]
+    depths = [torch.ones(24, 32)] if with_source_depths else None
+    consistency = PhotoConsistency(images[0], images[1:], CostOptions(2, 1, 0.2, 1, 0.3, 3.0), depths)
+    none = torch.zeros(0, dtype=torch.long)
+    assert consistency.cost(none, torch.zeros(0), torch.zeros(0, 3)).shape == (0,)
+    some = consistency.cost(torch.tensor([12 * 32 + 16]), torch.ones(1), torch.tensor([[0.0, 0.0, -1.0]]))
+    assert some.shape == (1,) and torch.isfinite(some).all()

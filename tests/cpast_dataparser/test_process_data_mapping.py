@@ -3,7 +3,8 @@ of points, the verified matches their exact projections): a photo posed at the w
 dropped by the agreement of its strong verified pairs, a group posed wrong as a block by the
 links between groups, a block hanging on one photo by the overlap its matches do not confirm
 (and kept where they do), weak wrong pairs drop nothing, the points are filtered after a drop,
-a shared camera's principal point is refined and a photo's own is not; and the pose errors of
+a shared camera's principal point is refined and a photo's own is not, photos posed at another
+scale than most are dropped; and the pose errors of
 the benchmark survive the model's own similarity frame and single wrong poses."""
 
 import sys
@@ -13,7 +14,8 @@ import numpy as np
 import pytest
 
 from cpast_dataparser.process_data.covisibility import observed_points, posed_onto_others, seen_share
-from cpast_dataparser.process_data.mapping import MIN_PHOTOS_PER_PRINCIPAL_POINT, drop_disagreeing_photos, refine_shared_principal_points
+from cpast_dataparser.process_data.mapping import (MIN_PHOTOS_PER_PRINCIPAL_POINT, drop_disagreeing_photos, drop_photos_at_another_scale,
+                                                   refine_shared_principal_points)
 from cpast_dataparser.process_data.pair_agreement import MIN_PAIR_INLIERS, image_agreement, pair_agreement, shares_by_image
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -274,3 +276,37 @@ def test_the_principal_point_is_refined_only_where_many_photos_share_the_camera(
         assert model.compute_mean_reprojection_error() < 0.1
     else:  # one photo cannot tell an offset principal point from a turn of the camera
         np.testing.assert_array_equal(principal_points, [[WIDTH / 2, HEIGHT / 2]] * len(model.cameras))
+
+
+def shrink_part(model, names: list, point_ids: list, factor: float) -> None:
+    """These photos and points scaled about the origin by `factor`, their projections unchanged
+    (a part of the model that bundle adjustment shrank)."""
+    for name in names:
+        frame = model.frames[model.find_image_with_name(name).frame_id]
+        pose = frame.rig_from_world
+        frame.rig_from_world = pycolmap.Rigid3d(pose.rotation, factor * pose.translation)
+    for point_id in point_ids:
+        model.points3D[point_id].xyz = factor * model.points3D[point_id].xyz
+
+
+def test_photos_at_another_scale_than_most_are_dropped_and_the_rest_scaled_back():
+    rng = np.random.default_rng(6)
+    model, points = exact_model(rng)
+    most, few = [f"img_{i}.png" for i in range(6)], ["img_6.png", "img_7.png"]
+    ids = add_points(model, points[:200], [{name: 0.0 for name in most}] * 150 + [{name: 0.0 for name in few}] * 50)
+    shrink_part(model, most, ids[:150], 1e-5)  # the majority shrank, as in the theater draw
+    reprojection = model.compute_mean_reprojection_error()
+    drop_photos_at_another_scale(model)
+    assert sorted(model.images[i].name for i in model.reg_image_ids()) == most
+    centres = np.array([model.images[i].projection_center() for i in model.reg_image_ids()])
+    assert 1.0 < np.ptp(centres, axis=0).max() < 100.0  # back to a normal extent (COLMAP's normalization: 10)
+    assert model.compute_mean_reprojection_error() == pytest.approx(reprojection, abs=1e-6)
+
+
+def test_a_model_at_one_scale_keeps_every_photo():
+    rng = np.random.default_rng(7)
+    model, points = exact_model(rng)
+    add_points(model, points[:200], [{f"img_{i}.png": 0.0 for i in range(NUM_VIEWS)}] * 200)
+    shrink_part(model, [f"img_{i}.png" for i in range(NUM_VIEWS)], list(model.points3D), 1e-5)  # small, but one scale
+    drop_photos_at_another_scale(model)
+    assert model.num_reg_images() == NUM_VIEWS

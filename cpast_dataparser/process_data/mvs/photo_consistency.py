@@ -124,6 +124,9 @@ class PhotoConsistency:
 
     def view_costs(self, pixels: torch.Tensor, depth: torch.Tensor, normal: torch.Tensor) -> ViewCosts:
         """Per-source costs of hypotheses, in batches of bounded size."""
+        if len(pixels) == 0:  # no hypothesis left to score (every pixel of the round settled or out of range)
+            empty = torch.zeros((self.num_sources, 0), device=self.device)
+            return ViewCosts(empty, empty, None if self.source_depths is None else empty)
         batch = max(1, MAX_SAMPLES_PER_BATCH // (self.num_sources * self.offsets.shape[1]))
         parts = [self._view_costs(pixels[i:i + batch], depth[i:i + batch], normal[i:i + batch])
                  for i in range(0, len(pixels), batch)]
