@@ -27,11 +27,6 @@ the third adds a seventh of the first's (docs/sfm.md)."""
 MAX_VIEW_ANGLE_DEG = 25.0
 """A point is looked for only in photos within this of a photo that observes it, where a patch
 warped by a plane still matches: 0-2% of the observations found are more than 4 px off (docs/sfm.md)."""
-DEPTH_MARGIN = 2.0
-"""A photo looks for points at most this much nearer or farther than the points it observes (5th to
-95th percentile): a photo posed degenerately, its own points 1e-4 units from it where the others see
-the building 5-10 units away, would otherwise take the model's points and pull them onto itself in
-the bundle adjustment (docs/sfm.md, 2026-12-24 (late))."""
 MIN_NCC = 0.8
 """Normalized cross-correlation a match needs (1: the same patch up to brightness and contrast)."""
 PATCH_RADIUS = 6
@@ -123,12 +118,8 @@ def _find_in_photo(model, tracks: _Tracks, templates: np.ndarray, image_id: int,
     camera = model.cameras[image.camera_id]
     pose = np.asarray(image.cam_from_world().matrix())
     in_camera = tracks.xyz @ pose[:, :3].T + pose[:, 3]  # [P, 3]
-    observed = np.zeros(len(tracks.xyz), bool)
-    observed[tracks.point[tracks.image == image_id]] = True
-    if not observed.any():
-        return []  # no depths of its own to judge candidates by
-    nearest, farthest = np.percentile(in_camera[observed, 2], [5, 95])
-    candidate = ~observed & (in_camera[:, 2] > 1e-9) & (in_camera[:, 2] >= nearest / DEPTH_MARGIN) & (in_camera[:, 2] <= farthest * DEPTH_MARGIN)
+    candidate = in_camera[:, 2] > 1e-9
+    candidate[tracks.point[tracks.image == image_id]] = False  # observed already
     pixels = np.asarray(camera.img_from_cam(in_camera[candidate])).reshape(-1, 2)
     candidate[candidate] = (pixels[:, 0] >= 0) & (pixels[:, 1] >= 0) & (pixels[:, 0] < camera.width) & (pixels[:, 1] < camera.height)
     rows = np.flatnonzero(candidate[tracks.point])  # the candidates' observations, in point order

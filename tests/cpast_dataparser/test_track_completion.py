@@ -1,9 +1,8 @@
 """Track completion on real rendered photos: a textured facade rendered exactly into three photos
 (a homography per photo), its points observed in two of them, the third observing only its right
 edge. The third photo's other points are found at their true projections; nothing is found in a
-photo of another wall, under a mask, in a photo that sees the facade from too far round, nor at
-depths unlike those of the photo's own points; the mapping step runs the rounds and keeps the
-model's reprojection error."""
+photo of another wall, under a mask, nor in a photo that sees the facade from too far round; the
+mapping step runs the rounds and keeps the model's reprojection error."""
 
 from pathlib import Path
 
@@ -113,17 +112,6 @@ def test_nothing_is_found_under_a_mask(tmp_path):
     found = np.array(list(found_in_third(model).values()))
     assert len(found) >= 0.3 * (len(points) - NUM_RIGHT_EDGE)  # three columns of seven left to find
     assert np.all(found[:, 0] >= WIDTH // 2 + 10)
-
-
-def test_points_far_beyond_the_depths_a_photo_sees_are_not_looked_for(tmp_path):
-    model, photos, _ = facade_model(tmp_path)
-    frame = model.frames[model.images[3].frame_id]
-    shrink = np.diag([1.0, 1.0, 1 / 6])  # the photo's own points 6 times nearer: the others lie beyond the margin
-    for element_index, point in enumerate(list(model.images[3].points2D)):
-        xyz = model.points3D[point.point3D_id].xyz
-        in_camera = shrink @ (frame.rig_from_world * xyz)
-        model.points3D[point.point3D_id].xyz = frame.rig_from_world.inverse() * in_camera
-    assert track_completion.add_observations(model, photos) == 0
 
 
 def test_a_photo_from_too_far_round_is_not_searched(tmp_path):
