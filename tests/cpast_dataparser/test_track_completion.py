@@ -18,6 +18,7 @@ from cpast_studio.utils.pycolmap_import import pycolmap
 
 WIDTH, HEIGHT, FOCAL = 480, 360, 500.0
 TEXTURE_PX_PER_UNIT = 200.0  # the facade y = 0, x in [-3, 3], z in [0, 4]
+NUM_RIGHT_EDGE = 7  # points on the facade's right edge: the third photo's own observations
 
 
 def facade_texture(seed: int) -> np.ndarray:
@@ -76,9 +77,6 @@ def facade_model(tmp_path: Path, azimuths=(-12.0, 0.0, 12.0), third_texture_seed
             elements.append(pycolmap.TrackElement(3, int(np.flatnonzero(right_edge == point_index)[0])))
         model.add_point3D(xyz, pycolmap.Track(elements))
     return model, photos, points
-
-
-NUM_RIGHT_EDGE = 7  # the third photo's own observations
 
 
 def found_in_third(model) -> dict:
