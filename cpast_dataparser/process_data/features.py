@@ -9,8 +9,8 @@ from typing import List, Optional
 import cv2
 import numpy as np
 
-from cpast_dataparser.process_data.photos import Photo
-from cpast_studio.data.image_io import read_image, read_mask, write_image
+from cpast_dataparser.process_data.photos import Photo, read_gray
+from cpast_studio.data.image_io import read_mask, write_image
 from cpast_studio.utils.errors import CpastUserError
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -25,8 +25,7 @@ def write_sift_photos(photos: List[Photo], folder: Path, clip_limit: float) -> P
     COLMAP decodes by its content. Returns `folder`."""
     equalizer = cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=(CLAHE_TILES, CLAHE_TILES)) if clip_limit > 0 else None
     for photo in photos:  # ~0.1 s a photo: no progress bar
-        image = read_image(photo.path, apply_exif_orientation=False)
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)  # [H, W]
+        gray = read_gray(photo)  # [H, W]
         if equalizer is not None:
             gray = equalizer.apply(gray)
         target = folder / photo.name

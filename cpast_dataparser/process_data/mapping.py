@@ -65,11 +65,10 @@ def drop_photos_at_another_scale(model):
     """`model` without the posed photos whose sparse points lie MAX_DEPTH_RATIO times nearer or
     farther than the median photo's, scaled back to a normal extent if any was dropped."""
     depths = {}  # name: median depth of the photo's sparse points
-    for image_id in model.reg_image_ids():
-        image = model.images[image_id]
-        points = [model.points3D[point.point3D_id].xyz for point in image.points2D if point.has_point3D()]
-        if points:
-            depths[image.name] = float(np.median([(image.cam_from_world() * xyz)[2] for xyz in points]))
+    for name, points in observed_points(model).items():
+        if len(points):
+            pose = np.asarray(model.find_image_with_name(name).cam_from_world().matrix())  # [3, 4]
+            depths[name] = float(np.median(points @ pose[2, :3] + pose[2, 3]))
     typical = float(np.median(list(depths.values()))) if depths else 0.0
     off = sorted(name for name, depth in depths.items() if not typical / MAX_DEPTH_RATIO <= depth <= typical * MAX_DEPTH_RATIO)
     if not off or len(off) > model.num_reg_images() - MIN_REGISTERED_PHOTOS:

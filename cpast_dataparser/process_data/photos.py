@@ -7,9 +7,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional, Tuple
 
+import cv2
+import numpy as np
+
 from cpast_dataparser.colmap_model import PHOTO_SUFFIXES
 from cpast_dataparser.dataset_files import mask_file, unused_masks
-from cpast_studio.data.image_io import read_image_size
+from cpast_studio.data.image_io import read_image, read_image_size
 from cpast_studio.utils.errors import CpastUserError
 
 
@@ -21,6 +24,13 @@ class Photo:
     path: Path
     size: Tuple[int, int]  # (width, height) as stored (EXIF orientation ignored, like COLMAP)
     mask: Optional[Path]  # 0 = ignore; the photo's size
+
+
+def read_gray(photo: Photo) -> np.ndarray:
+    """The photo's pixels as stored (EXIF orientation ignored, as COLMAP reads them and its
+    keypoints refer to), in gray: [H, W]."""
+    image = read_image(photo.path, apply_exif_orientation=False)
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
 
 
 def photo_folder(data: Path) -> Path:

@@ -16,8 +16,8 @@ from typing import Dict, List
 import cv2
 import numpy as np
 
-from cpast_dataparser.process_data.photos import Photo
-from cpast_studio.data.image_io import read_image, read_mask
+from cpast_dataparser.process_data.photos import Photo, read_gray
+from cpast_studio.data.image_io import read_mask
 from cpast_studio.utils.progress import progress_bar
 from cpast_studio.utils.pycolmap_import import pycolmap
 
@@ -76,9 +76,7 @@ class _Tracks:
 
 
 def _smoothed_gray(photo: Photo) -> np.ndarray:
-    image = read_image(photo.path, apply_exif_orientation=False)
-    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    return cv2.GaussianBlur(gray.astype(np.float32), (0, 0), BLUR_SIGMA)  # [H, W]
+    return cv2.GaussianBlur(read_gray(photo).astype(np.float32), (0, 0), BLUR_SIGMA)  # [H, W]
 
 
 def _sample(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:

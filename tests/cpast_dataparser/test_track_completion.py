@@ -15,6 +15,7 @@ from cpast_dataparser.process_data.mapping import complete_tracks
 from cpast_dataparser.process_data.photos import Photo
 from cpast_studio.data.image_io import write_image
 from cpast_studio.utils.pycolmap_import import pycolmap
+from test_process_data_mapping import look_at
 
 WIDTH, HEIGHT, FOCAL = 480, 360, 500.0
 TEXTURE_PX_PER_UNIT = 200.0  # the facade y = 0, x in [-3, 3], z in [0, 4]
@@ -26,14 +27,6 @@ def facade_texture(seed: int) -> np.ndarray:
     noise = np.random.default_rng(seed).normal(size=(800, 1200)).astype(np.float32)
     smooth = cv2.GaussianBlur(noise, (0, 0), 2.0)
     return np.clip(128 + 60 * smooth / smooth.std(), 0, 255).astype(np.uint8)
-
-
-def look_at(center: np.ndarray, target: np.ndarray) -> pycolmap.Rigid3d:
-    forward = (target - center) / np.linalg.norm(target - center)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    rotation = np.stack([right, np.cross(forward, right), forward])
-    return pycolmap.Rigid3d(pycolmap.Rotation3d(rotation), -rotation @ center)
 
 
 def render(texture: np.ndarray, pose: pycolmap.Rigid3d) -> np.ndarray:
