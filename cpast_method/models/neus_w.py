@@ -252,7 +252,3 @@ class NeuSWModel(Model):
             return self.field.colors(positions, directions, gradients, features, None).detach()
 
         return sdf_of, rgb_of
-
-    def material_features(self):
-        # the SDF's geometric feature: the color MLP reads it, so the gray photos' luminance trains it
-        return lambda positions: self.field.sdf_network(positions)[1]

@@ -3,10 +3,11 @@
 A surface's chroma is learned from the color photos alone (gray photos constrain luminance only),
 so where none looks the field's chroma is an extrapolation, and it invents hues there. Instead,
 each such vertex takes the mean chromaticity that the color photos measured on the seen vertices
-most like it, at its own luminance: nearest in position and in a model's material features (the
-SDF's geometric feature, which the gray photos' luminance trains, so it tells materials apart
-where position alone picks the neighbouring one: columns beside walls, roofs above them). Gray
-if no vertex is seen. Measurements: docs/color.md.
+most like it, at its own luminance: nearest in position and in slope (how far the surface faces
+up: walls, roofs and the ground of a building are mostly of different materials, and a roof
+beside a wall is nearer the wall in position alone). The mean is over a wide neighbourhood, as
+the field's measured hue has blotches that a few neighbours share. Gray if no vertex is seen.
+Measurements: docs/color.md.
 """
 
 from __future__ import annotations
@@ -14,29 +15,37 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
+import scipy.sparse
+import trimesh
 from scipy.spatial import cKDTree
 
 from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
+from cpast_studio.utils.progress import progress_bar
 
-NUM_NEIGHBOURS = 32
-"""Seen vertices averaged for each unseen one: one vertex's color is noisy (docs/color.md)."""
-MAX_SOURCES = 16_000
-"""Seen vertices the hues come from (a fixed random sample): all of them, with 128 neighbours, scored the same in 4x the time."""
-FEATURE_DIMENSIONS = 5
-"""Principal components of the standardized material features searched in, beside the 3 of the
-position: a k-d tree is fast in few dimensions, and 5 or 8 of 15 scored the same."""
-QUERY_CHUNK = 16_384
-"""Unseen vertices looked up at a time: bounds memory to chunk x NUM_NEIGHBOURS colors."""
+NUM_NEIGHBOURS = 1024
+"""Seen vertices averaged for each unseen one: 32 carried the blotches of the seen patch next to it; 512-1,024 scored alike (docs/color.md)."""
+MAX_SOURCES = 64_000
+"""Seen vertices the hues come from (a fixed random sample beyond that): all of them at resolution 256."""
+SLOPE_WEIGHT = 0.5
+"""The standardized slope's weight beside the 3 standardized coordinates: 0.75 scored alike, 1 worse on the demo (docs/color.md)."""
+NORMAL_SMOOTHING_STEPS = 20
+"""Times each vertex normal is averaged with its neighbours' before the slope is read: marching cubes' normals
+tilt by ~10 degrees from vertex to vertex, which reads walls as sloped."""
+QUERY_CHUNK = 2048
+"""Unseen vertices looked up at a time: bounds memory to chunk x NUM_NEIGHBOURS colors (50 MB)."""
 MIN_LUMINANCE = 1e-3
 """Below this luminance (colors in [0, 1]) a seen color carries no usable chromaticity."""
+MIN_UP_AGREEMENT = 0.5
+"""Length of the mean of the cameras' unit up vectors below which they define no up: photos of a building
+are taken nearly upright (0.98 on the generated scenes); photos from every side of a small object are not."""
 
 
 def carry_color_to_unseen(colors: np.ndarray, seen: np.ndarray, positions: np.ndarray,
-                          features: Optional[np.ndarray] = None) -> np.ndarray:
+                          slopes: Optional[np.ndarray] = None) -> np.ndarray:
     """Vertex colors [v, 3] (floats in [0, 1]) where each vertex not `seen` [v] bool by a color
     photo has the mean chromaticity of the NUM_NEIGHBOURS seen vertices nearest in position [v, 3]
-    and material `features` [v, f] (search_space), at its own luminance, or darker where that
-    would push a channel past 1 (the hue is kept, not clipped); gray where no vertex is seen."""
+    and `slopes` [v] (surface_slopes; None: position alone), at its own luminance, or darker where
+    that would push a channel past 1 (the hue is kept, not clipped); gray where no vertex is seen."""
     weights = np.asarray(LUMINANCE_WEIGHTS)
     luminance = colors @ weights  # [v]
     sources = np.flatnonzero(seen & (luminance > MIN_LUMINANCE))
@@ -49,11 +58,12 @@ def carry_color_to_unseen(colors: np.ndarray, seen: np.ndarray, positions: np.nd
         return carried
     if len(sources) > MAX_SOURCES:
         sources = np.sort(np.random.default_rng(0).choice(sources, MAX_SOURCES, replace=False))
-    space = search_space(positions, features)  # [v, d]
+    space = search_space(positions, slopes)  # [v, d]
     tree = cKDTree(space[sources])
     at_unit_luminance = colors[sources] / luminance[sources, None]  # [s, 3]: chromaticity, luminance 1
     k = min(NUM_NEIGHBOURS, len(sources))
-    for start in range(0, len(unseen), QUERY_CHUNK):
+    starts = range(0, len(unseen), QUERY_CHUNK)
+    for start in progress_bar(starts, "carrying color to unseen vertices", unit="chunk", disable=len(starts) < 4):
         chunk = unseen[start:start + QUERY_CHUNK]
         _, nearest = tree.query(space[chunk], k=k, workers=-1)  # [c, k] (or [c] when k is 1)
         hue = at_unit_luminance[nearest.reshape(len(chunk), -1)].mean(axis=1)  # [c, 3]
@@ -62,15 +72,35 @@ def carry_color_to_unseen(colors: np.ndarray, seen: np.ndarray, positions: np.nd
     return carried
 
 
-def search_space(positions: np.ndarray, features: Optional[np.ndarray]) -> np.ndarray:
-    """[v, 3 + FEATURE_DIMENSIONS]: the positions and the features' principal components, each standardized."""
-    if features is None:
+def search_space(positions: np.ndarray, slopes: Optional[np.ndarray]) -> np.ndarray:
+    """[v, 3] or [v, 4]: the standardized positions, and the standardized slopes times SLOPE_WEIGHT."""
+    if slopes is None:
         return standardized(positions)
-    features = standardized(features)
-    if features.shape[1] > FEATURE_DIMENSIONS:
-        _, _, axes = np.linalg.svd(features[:: max(1, len(features) // 50_000)], full_matrices=False)  # from a sample
-        features = features @ axes[:FEATURE_DIMENSIONS].T
-    return standardized(np.c_[positions, features])
+    return np.c_[standardized(positions), SLOPE_WEIGHT * standardized(slopes[:, None])]
+
+
+def surface_slopes(mesh: trimesh.Trimesh, up: np.ndarray) -> np.ndarray:
+    """[v] |normal . up| in [0, 1] (0 on walls, 1 on the ground) of the mesh's vertex normals,
+    each averaged NORMAL_SMOOTHING_STEPS times with its edge neighbours'; `up` [3] a unit vector."""
+    edges = mesh.edges_unique  # [e, 2]
+    count = len(mesh.vertices)
+    adjacency = scipy.sparse.coo_matrix((np.ones(2 * len(edges)), (edges.T.ravel(), edges[:, ::-1].T.ravel())),
+                                        shape=(count, count)).tocsr() + scipy.sparse.identity(count, format="csr")
+    averaging = scipy.sparse.diags(1.0 / np.asarray(adjacency.sum(axis=1)).ravel()) @ adjacency  # rows sum to 1
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)  # [v, 3]
+    for _ in range(NORMAL_SMOOTHING_STEPS):
+        normals = averaging @ normals
+    return np.abs(normals @ up) / np.maximum(np.linalg.norm(normals, axis=1), 1e-12)
+
+
+def cameras_up(camera_to_worlds: np.ndarray) -> Optional[np.ndarray]:
+    """[3] unit: the cameras' average up direction (-y of OpenCV axes, as image rows grow downwards)
+    from [n, 3, 4] poses; None when they disagree too much to define one (photos from every side
+    of an object held in the hand)."""
+    up = -np.asarray(camera_to_worlds)[:, :, 1].mean(axis=0)
+    norm = np.linalg.norm(up)
+    return up / norm if norm > MIN_UP_AGREEMENT else None
+
 
 
 def standardized(values: np.ndarray) -> np.ndarray:  # [v, d], each column to mean 0, deviation 1

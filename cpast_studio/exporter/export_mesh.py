@@ -7,12 +7,11 @@ from pathlib import Path
 from typing import Literal, Optional
 
 import numpy as np
-import torch
 import trimesh
 
 from cpast_studio.evaluation.photo_visibility import seen_by_photos
-from cpast_studio.exporter.carried_color import carry_color_to_unseen
-from cpast_studio.exporter.marching_cubes import evaluate_in_batches, extract_mesh
+from cpast_studio.exporter.carried_color import cameras_up, carry_color_to_unseen, surface_slopes
+from cpast_studio.exporter.marching_cubes import extract_mesh
 from cpast_studio.exporter.mesh_io import save_mesh, transform_mesh, transform_mesh_to_world
 from cpast_studio.utils.errors import CpastUserError
 
@@ -61,7 +60,7 @@ def export_surface_mesh(
         seen = seen_by_color_photos(mesh, pipeline.datamanager, tolerance)
     if carry:
         colors = carry_color_to_unseen(mesh.visual.vertex_colors[:, :3] / 255.0, seen == 1, np.asarray(mesh.vertices),
-                                       material_features_at_vertices(model, mesh))
+                                       slopes_of(mesh, pipeline.datamanager.train_cameras))
         mesh.visual.vertex_colors = np.round(colors * 255.0).astype(np.uint8)  # [v, 3]
     outputs = pipeline.datamanager.train_dataparser_outputs
     transform = outputs.dataparser_transform.double().numpy()
@@ -78,13 +77,10 @@ def export_surface_mesh(
     return Path(output_path)
 
 
-def material_features_at_vertices(model, mesh: trimesh.Trimesh) -> Optional[np.ndarray]:
-    """[v, f] the model's material features at the vertices (normalized frame); None if it has none."""
-    features_of = model.material_features()
-    if features_of is None or len(mesh.vertices) == 0:
-        return None
-    vertices = torch.from_numpy(np.asarray(mesh.vertices, dtype=np.float32))
-    return evaluate_in_batches(features_of, vertices, 65536, model.device).numpy()
+def slopes_of(mesh: trimesh.Trimesh, cameras) -> Optional[np.ndarray]:
+    """[v] how far each vertex faces the cameras' up (mesh and cameras in one frame); None without an up."""
+    up = cameras_up(cameras.camera_to_worlds.cpu().numpy())
+    return None if up is None or len(mesh.vertices) == 0 else surface_slopes(mesh, up)
 
 
 def confidence_mesh_path(output_path: Path) -> Path:

@@ -82,7 +82,3 @@ class Model(nn.Module):
         """For surface models: (sdf of positions [n, 3] -> [n, 1], rgb of positions -> [n, 3])."""
         return None
 
-    def material_features(self) -> Optional[Callable[[Tensor], Tensor]]:
-        """For surface models: positions [n, 3] -> features [n, f] that are alike on one material;
-        they pick the colors where no color photo looks (exporter/carried_color.py). None: by position."""
-        return None

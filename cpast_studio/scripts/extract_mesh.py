@@ -30,7 +30,7 @@ class ExtractMesh:
     scene_config: Optional[Path] = None
     """The scene's config.yaml, for --frame gt."""
     unseen_color: Literal["measured", "field"] = "measured"
-    """Color where no training color photo sees the surface: measured, the mean hue the color photos show on the seen vertices most like it (in position and the model's material features), at its own luminance (gray if none is seen); field, the color field's extrapolation (invents hues there: docs/color.md)."""
+    """Color where no training color photo sees the surface: measured, the mean hue the color photos show on the seen vertices most like it (in position and slope: walls, roofs, ground), at its own luminance (gray if none is seen); field, the color field's extrapolation (invents hues there: docs/color.md)."""
     color_confidence: bool = False
     """Also mark each vertex seen by a training color photo (PLY property seen_by_color) and write <name>_color_confidence.ply colored by it."""
 

@@ -56,20 +56,22 @@ def test_without_the_option_the_mesh_is_as_before(pipeline, tmp_path):
     assert not confidence_mesh_path(path).exists()
 
 
-def test_unseen_vertices_are_colored_from_the_measured_ones_by_the_models_material_features(pipeline, tmp_path, monkeypatch):
+def test_unseen_vertices_are_colored_from_the_measured_ones_by_position_and_slope(pipeline, tmp_path, monkeypatch):
     import cpast_studio.exporter.export_mesh as export_mesh
 
     calls, carry = [], export_mesh.carry_color_to_unseen
 
-    def recording(colors, seen, positions, features):
-        calls.append((colors, seen, positions, features, carry(colors, seen, positions, features)))
+    def recording(colors, seen, positions, slopes):
+        calls.append((colors, seen, positions, slopes, carry(colors, seen, positions, slopes)))
         return calls[-1][-1]
     monkeypatch.setattr(export_mesh, "carry_color_to_unseen", recording)
     path = export_surface_mesh(pipeline, tmp_path / "mesh.ply", resolution=32, color_confidence=True)
-    (field, seen, positions, features, carried), = calls
+    (field, seen, positions, slopes, carried), = calls
     assert np.array_equal(seen, seen_flags(path) == 1) and 0 < seen.sum() < len(seen)
     assert positions.shape == (len(seen), 3)
-    assert features.shape == (len(seen), pipeline.model.config.sdf_field.geometric_feature_dim)
+    # the untrained model's sphere, in a frame whose +z is the cameras' up: its slope is |z| / radius
+    radius = np.linalg.norm(positions, axis=1)
+    assert slopes.shape == (len(seen),) and np.percentile(np.abs(slopes - np.abs(positions[:, 2]) / radius), 90) < 0.1  # 0.06 at 32^3
     saved = trimesh.load(path, process=False).visual.vertex_colors[:, :3]
     assert np.array_equal(saved, np.round(carried * 255).astype(np.uint8))
     assert np.array_equal(saved[seen], np.round(field[seen] * 255).astype(np.uint8))
