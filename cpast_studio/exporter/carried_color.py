@@ -102,6 +102,5 @@ def cameras_up(camera_to_worlds: np.ndarray) -> Optional[np.ndarray]:
     return up / norm if norm > MIN_UP_AGREEMENT else None
 
 
-
 def standardized(values: np.ndarray) -> np.ndarray:  # [v, d], each column to mean 0, deviation 1
     return (values - values.mean(axis=0)) / (values.std(axis=0) + 1e-8)

@@ -104,8 +104,8 @@ def test_without_any_seen_vertex_the_mesh_is_gray_at_the_fields_luminance():
 def house_sdf(points: torch.Tensor) -> torch.Tensor:  # [n, 3] -> [n]: walls to z 0.2, a 40 degree gable roof over them
     walls = torch.stack([points[:, 0].abs() - 0.5, points[:, 1].abs() - 0.3, (points[:, 2] + 0.25).abs() - 0.45], -1)
     box = walls.clamp(min=0).norm(dim=-1) + walls.max(dim=-1).values.clamp(max=0)
-    normal_x, normal_z = np.sin(ROOF_PITCH), np.cos(ROOF_PITCH)
-    roof_planes = normal_x * points[:, 1].abs() + normal_z * (points[:, 2] - 0.2) - normal_x * 0.3  # through the eaves
+    across, up = np.sin(ROOF_PITCH), np.cos(ROOF_PITCH)  # the roof planes' normal, across the ridge and up
+    roof_planes = across * points[:, 1].abs() + up * (points[:, 2] - 0.2) - across * 0.3  # through the eaves
     roof = torch.maximum(roof_planes, torch.maximum(points[:, 0].abs() - 0.5, 0.2 - points[:, 2]))
     return torch.minimum(box, roof)
 
@@ -127,7 +127,7 @@ def test_smoothing_takes_out_the_marching_cubes_tilt_of_the_normals():
     mesh = extract_mesh(house_sdf, None, resolution=96, sphere_radius=None, progress=False)
     up = np.array([0.0, 0.0, 1.0])
     walls = (np.abs(mesh.vertices[:, 0]) < 0.4) & (np.abs(np.abs(mesh.vertices[:, 1]) - 0.3) < 0.01)
-    walls &= (mesh.vertices[:, 2] > -0.5) & (mesh.vertices[:, 2] < 0.0)  # 5 cells from the creases, which the smoothing rounds
+    walls &= (mesh.vertices[:, 2] > -0.5) & (mesh.vertices[:, 2] < 0.0)  # 10 cells from the creases, which the smoothing rounds
     rng = np.random.default_rng(0)
     mesh.vertices = mesh.vertices + rng.normal(0, 0.002, mesh.vertices.shape)  # a bumpy learned surface
     raw = np.abs(mesh.vertex_normals @ up)
