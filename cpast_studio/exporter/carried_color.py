@@ -6,8 +6,9 @@ each such vertex takes the mean chromaticity that the color photos measured on t
 most like it, at its own luminance: nearest in position and in slope (how far the surface faces
 up: walls, roofs and the ground of a building are mostly of different materials, and a roof
 beside a wall is nearer the wall in position alone). The mean is over a wide neighbourhood, as
-the field's measured hue has blotches that a few neighbours share. Gray if no vertex is seen.
-Measurements: docs/color.md.
+the field's measured hue has blotches that a few neighbours share. The mean changes slowly, so it
+is computed at one unseen vertex per small cell of the search space, and each unseen vertex takes
+its nearest such vertex's. Gray if no vertex is seen. Measurements: docs/color.md.
 """
 
 from __future__ import annotations
@@ -31,8 +32,11 @@ SLOPE_WEIGHT = 0.5
 NORMAL_SMOOTHING_STEPS = 20
 """Times each vertex normal is averaged with its neighbours' before the slope is read: marching cubes' normals
 tilt by ~10 degrees from vertex to vertex, which reads walls as sloped."""
+REPRESENTATIVE_CELL = 0.1
+"""Side of the cells (standardized units) with one hue computed each: a tenth of the 1,024 neighbours' typical
+reach; scores within 0.001 of computing every vertex's, 4-23 times faster (docs/color.md)."""
 QUERY_CHUNK = 2048
-"""Unseen vertices looked up at a time: bounds memory to chunk x NUM_NEIGHBOURS colors (50 MB)."""
+"""Vertices looked up at a time: bounds memory to chunk x NUM_NEIGHBOURS colors (50 MB)."""
 MIN_LUMINANCE = 1e-3
 """Below this luminance (colors in [0, 1]) a seen color carries no usable chromaticity."""
 MIN_UP_AGREEMENT = 0.5
@@ -41,11 +45,13 @@ are taken nearly upright (0.98 on the generated scenes); photos from every side 
 
 
 def carry_color_to_unseen(colors: np.ndarray, seen: np.ndarray, positions: np.ndarray,
-                          slopes: Optional[np.ndarray] = None) -> np.ndarray:
+                          slopes: Optional[np.ndarray] = None,
+                          representative_cell: Optional[float] = REPRESENTATIVE_CELL) -> np.ndarray:
     """Vertex colors [v, 3] (floats in [0, 1]) where each vertex not `seen` [v] bool by a color
     photo has the mean chromaticity of the NUM_NEIGHBOURS seen vertices nearest in position [v, 3]
     and `slopes` [v] (surface_slopes; None: position alone), at its own luminance, or darker where
-    that would push a channel past 1 (the hue is kept, not clipped); gray where no vertex is seen."""
+    that would push a channel past 1 (the hue is kept, not clipped); gray where no vertex is seen.
+    The mean is that of the nearest representative (one_per_cell; None: every unseen vertex's own)."""
     weights = np.asarray(LUMINANCE_WEIGHTS)
     luminance = colors @ weights  # [v]
     sources = np.flatnonzero(seen & (luminance > MIN_LUMINANCE))
@@ -59,17 +65,36 @@ def carry_color_to_unseen(colors: np.ndarray, seen: np.ndarray, positions: np.nd
     if len(sources) > MAX_SOURCES:
         sources = np.sort(np.random.default_rng(0).choice(sources, MAX_SOURCES, replace=False))
     space = search_space(positions, slopes)  # [v, d]
-    tree = cKDTree(space[sources])
     at_unit_luminance = colors[sources] / luminance[sources, None]  # [s, 3]: chromaticity, luminance 1
-    k = min(NUM_NEIGHBOURS, len(sources))
-    starts = range(0, len(unseen), QUERY_CHUNK)
-    for start in progress_bar(starts, "carrying color to unseen vertices", unit="chunk", disable=len(starts) < 4):
-        chunk = unseen[start:start + QUERY_CHUNK]
-        _, nearest = tree.query(space[chunk], k=k, workers=-1)  # [c, k] (or [c] when k is 1)
-        hue = at_unit_luminance[nearest.reshape(len(chunk), -1)].mean(axis=1)  # [c, 3]
-        color = hue * luminance[chunk, None]
-        carried[chunk] = color / np.maximum(color.max(axis=1, keepdims=True), 1.0)
+    if representative_cell is None:
+        hue = mean_hue_of_nearest(space[unseen], space[sources], at_unit_luminance)  # [u, 3]
+    else:
+        representatives = unseen[one_per_cell(space[unseen], representative_cell)]  # [r]
+        representative_hue = mean_hue_of_nearest(space[representatives], space[sources], at_unit_luminance)  # [r, 3]
+        _, nearest = cKDTree(space[representatives]).query(space[unseen], workers=-1)  # [u]
+        hue = representative_hue[nearest]
+    color = hue * luminance[unseen, None]
+    carried[unseen] = color / np.maximum(color.max(axis=1, keepdims=True), 1.0)
     return carried
+
+
+def mean_hue_of_nearest(queries: np.ndarray, sources: np.ndarray, source_hues: np.ndarray) -> np.ndarray:
+    """[q, 3]: the mean of `source_hues` [s, 3] over the NUM_NEIGHBOURS `sources` [s, d] nearest each of `queries` [q, d]."""
+    tree = cKDTree(sources)
+    k = min(NUM_NEIGHBOURS, len(sources))
+    hues = np.empty((len(queries), 3))
+    starts = range(0, len(queries), QUERY_CHUNK)
+    for start in progress_bar(starts, "carrying color to unseen vertices", unit="chunk", disable=len(starts) < 4):
+        chunk = queries[start:start + QUERY_CHUNK]
+        _, nearest = tree.query(chunk, k=k, workers=-1)  # [c, k] (or [c] when k is 1)
+        hues[start:start + QUERY_CHUNK] = source_hues[nearest.reshape(len(chunk), -1)].mean(axis=1)
+    return hues
+
+
+def one_per_cell(points: np.ndarray, cell: float) -> np.ndarray:
+    """Indices of the first of `points` [n, d] in each occupied cube of side `cell`."""
+    _, first = np.unique(np.floor(points / cell).astype(np.int64), axis=0, return_index=True)
+    return first
 
 
 def search_space(positions: np.ndarray, slopes: Optional[np.ndarray]) -> np.ndarray:

@@ -6,7 +6,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from cpast_studio.exporter.carried_color import NUM_NEIGHBOURS, cameras_up, carry_color_to_unseen, surface_slopes
+from cpast_studio.exporter.carried_color import (NUM_NEIGHBOURS, REPRESENTATIVE_CELL, cameras_up, carry_color_to_unseen, one_per_cell,
+                                                 search_space, surface_slopes)
 from cpast_studio.exporter.marching_cubes import extract_mesh
 from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
 
@@ -83,6 +84,30 @@ def test_the_hue_is_the_mean_over_many_seen_vertices_not_one_of_them():
     assert unseen_chroma.std(axis=0).max() < 0.05 * chromaticity(field[seen]).std(axis=0).max()
     assert np.abs(unseen_chroma.mean(axis=0) - chromaticity(field[seen]).mean(axis=0)).max() < 0.01
     assert seen.sum() > NUM_NEIGHBOURS
+
+
+def test_hues_computed_once_a_cell_match_each_vertex_own_from_a_fraction_of_the_queries():
+    positions, slopes, _, seen = wall_under_a_roof()
+    height = positions[:, 2:] / 1.5
+    field = at_luminance(RED, 0.2) * (1 - height) + at_luminance(BLUE, 0.2) * height  # red at the foot to blue at the ridge
+    each_own = carry_color_to_unseen(field, seen, positions, slopes, representative_cell=None)
+    once_a_cell = carry_color_to_unseen(field, seen, positions, slopes)
+
+    spread = np.abs(chromaticity(each_own[~seen]) - chromaticity(each_own[~seen]).mean(axis=0)).sum(axis=1).mean()
+    difference = np.abs(chromaticity(once_a_cell[~seen]) - chromaticity(each_own[~seen])).sum(axis=1)
+    assert spread > 0.05  # the carried hue varies over the unseen half, so a hue given to the wrong vertex shows
+    assert difference.mean() < 0.03 * spread and difference.max() < 0.2 * spread
+    representatives = one_per_cell(search_space(positions, slopes)[~seen], REPRESENTATIVE_CELL)
+    assert len(representatives) < 0.2 * (~seen).sum()
+
+
+def test_one_point_is_kept_in_each_occupied_cell_the_first():
+    lattice = np.stack(np.meshgrid(np.arange(25), np.arange(10), indexing="ij"), axis=-1).reshape(-1, 2) * 0.04 + 0.001
+    points = np.random.default_rng(3).permutation(lattice)  # [250, 2]
+    kept = one_per_cell(points, 0.1)
+    cells = [tuple(cell) for cell in np.floor(points / 0.1).astype(int)]
+    assert sorted(cells[index] for index in kept) == sorted(set(cells))  # one each: 3 x 3 points a cell, 2 in the last column and row
+    assert all(cells.index(cells[index]) == index for index in kept)
 
 
 def test_a_bright_unseen_vertex_keeps_the_hue_and_loses_luminance_instead():
