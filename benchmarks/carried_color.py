@@ -41,11 +41,11 @@ def export_with_timed_carrier(pipeline, mesh_path: Path, resolution: int):
     """Exports as ns-extract-mesh does; returns the carrier's inputs and each variant's seconds and colors."""
     calls = []
 
-    def timed(colors, seen, positions, slopes=None):
+    def recording(colors, seen, positions, slopes=None):
         calls.append((colors, seen, positions, slopes))
         return carry_color_to_unseen(colors, seen, positions, slopes)
 
-    with mock.patch.object(export_mesh, "carry_color_to_unseen", timed):
+    with mock.patch.object(export_mesh, "carry_color_to_unseen", recording):
         export_mesh.export_surface_mesh(pipeline, mesh_path, resolution)
     if not calls:
         raise SystemExit(f"{mesh_path}: the run has no gray photos, so nothing is carried")

@@ -107,15 +107,24 @@ def search_space(positions: np.ndarray, slopes: Optional[np.ndarray]) -> np.ndar
 def surface_slopes(mesh: trimesh.Trimesh, up: np.ndarray) -> np.ndarray:
     """[v] |normal . up| in [0, 1] (0 on walls, 1 on the ground) of the mesh's vertex normals,
     each averaged NORMAL_SMOOTHING_STEPS times with its edge neighbours'; `up` [3] a unit vector."""
-    edges = mesh.edges_unique  # [e, 2]
-    count = len(mesh.vertices)
-    adjacency = scipy.sparse.coo_matrix((np.ones(2 * len(edges)), (edges.T.ravel(), edges[:, ::-1].T.ravel())),
-                                        shape=(count, count)).tocsr() + scipy.sparse.identity(count, format="csr")
-    averaging = scipy.sparse.diags(1.0 / np.asarray(adjacency.sum(axis=1)).ravel()) @ adjacency  # rows sum to 1
+    averaging = neighbour_averaging(np.asarray(mesh.faces), len(mesh.vertices))
     normals = np.asarray(mesh.vertex_normals, dtype=np.float64)  # [v, 3]
     for _ in range(NORMAL_SMOOTHING_STEPS):
         normals = averaging @ normals
     return np.abs(normals @ up) / np.maximum(np.linalg.norm(normals, axis=1), 1e-12)
+
+
+def neighbour_averaging(faces: np.ndarray, count: int) -> scipy.sparse.csr_matrix:
+    """[v, v] rows summing to 1: each vertex and its edge neighbours alike, from `faces` [f, 3]. Each face
+    adds its edges both ways, so an edge of a closed mesh counts twice, and so does the vertex itself."""
+    faces = faces.astype(np.int32 if count < 2**31 else np.int64)
+    turned = np.roll(faces, -1, axis=1).ravel()  # [3 f]: each corner's next corner
+    vertices = np.arange(count, dtype=faces.dtype)
+    rows, columns = np.concatenate([faces.ravel(), turned, vertices]), np.concatenate([turned, faces.ravel(), vertices])
+    weights = np.concatenate([np.ones(2 * faces.size, np.float32), np.full(count, 2.0, np.float32)])
+    averaging = scipy.sparse.csr_matrix((weights, (rows, columns)), shape=(count, count))  # repeated entries summed
+    averaging.data /= np.repeat(np.asarray(averaging.sum(axis=1), dtype=np.float32).ravel(), np.diff(averaging.indptr))
+    return averaging
 
 
 def cameras_up(camera_to_worlds: np.ndarray) -> Optional[np.ndarray]:

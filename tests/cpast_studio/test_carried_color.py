@@ -4,10 +4,11 @@ like it (in position and slope), at the vertex's own luminance; gray where none 
 import numpy as np
 import pytest
 import torch
+import trimesh
 from scipy.spatial.transform import Rotation
 
-from cpast_studio.exporter.carried_color import (NUM_NEIGHBOURS, REPRESENTATIVE_CELL, cameras_up, carry_color_to_unseen, one_per_cell,
-                                                 search_space, surface_slopes)
+from cpast_studio.exporter.carried_color import (NUM_NEIGHBOURS, REPRESENTATIVE_CELL, cameras_up, carry_color_to_unseen, neighbour_averaging,
+                                                 one_per_cell, search_space, surface_slopes)
 from cpast_studio.exporter.marching_cubes import extract_mesh
 from cpast_studio.utils.colors import LUMINANCE_WEIGHTS
 
@@ -106,7 +107,7 @@ def test_one_point_is_kept_in_each_occupied_cell_the_first():
     points = np.random.default_rng(3).permutation(lattice)  # [250, 2]
     kept = one_per_cell(points, 0.1)
     cells = [tuple(cell) for cell in np.floor(points / 0.1).astype(int)]
-    assert sorted(cells[index] for index in kept) == sorted(set(cells))  # one each: 3 x 3 points a cell, 2 in the last column and row
+    assert sorted(cells[index] for index in kept) == sorted(set(cells))  # one each (2 or 3 points a cell along each axis)
     assert all(cells.index(cells[index]) == index for index in kept)
 
 
@@ -157,6 +158,14 @@ def test_smoothing_takes_out_the_marching_cubes_tilt_of_the_normals():
     mesh.vertices = mesh.vertices + rng.normal(0, 0.002, mesh.vertices.shape)  # a bumpy learned surface
     raw = np.abs(mesh.vertex_normals @ up)
     assert np.percentile(surface_slopes(mesh, up)[walls], 90) < 0.5 * np.percentile(raw[walls], 90)
+
+
+def test_the_averaging_weighs_a_vertex_and_each_of_its_edge_neighbours_alike():
+    icosahedron = trimesh.creation.icosahedron()  # closed: every vertex has 5 edge neighbours
+    averaging = neighbour_averaging(np.asarray(icosahedron.faces), len(icosahedron.vertices)).toarray()
+    neighbours = np.zeros_like(averaging)
+    neighbours[tuple(icosahedron.edges_unique.T)] = neighbours[tuple(icosahedron.edges_unique[:, ::-1].T)] = 1
+    assert np.allclose(averaging, (neighbours + np.eye(len(averaging))) / 6)
 
 
 def test_the_cameras_up_is_their_average_up_and_none_when_they_point_every_way():
