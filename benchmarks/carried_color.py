@@ -38,7 +38,8 @@ VARIANTS = {"once a cell": REPRESENTATIVE_CELL, "every vertex": None}
 
 
 def export_with_timed_carrier(pipeline, mesh_path: Path, resolution: int):
-    """Exports as ns-extract-mesh does; returns the carrier's inputs and each variant's seconds and colors."""
+    """Exports as ns-extract-mesh does; returns the unseen vertices' count and, per variant, the carrier's
+    seconds and colors [v, 3] on the inputs the export gave it."""
     calls = []
 
     def recording(colors, seen, positions, slopes=None):

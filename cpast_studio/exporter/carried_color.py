@@ -34,7 +34,7 @@ NORMAL_SMOOTHING_STEPS = 20
 tilt by ~10 degrees from vertex to vertex, which reads walls as sloped."""
 REPRESENTATIVE_CELL = 0.1
 """Side of the cells (standardized units) with one hue computed each: a tenth of the 1,024 neighbours' typical
-reach; scores within 0.001 of computing every vertex's, 4-23 times faster (docs/color.md)."""
+reach; scores within 0.001 of computing every vertex's, 4-20 times faster (docs/color.md)."""
 QUERY_CHUNK = 2048
 """Vertices looked up at a time: bounds memory to chunk x NUM_NEIGHBOURS colors (50 MB)."""
 MIN_LUMINANCE = 1e-3

@@ -81,4 +81,3 @@ class Model(nn.Module):
     def surface_functions(self) -> Optional[Tuple[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]]]:
         """For surface models: (sdf of positions [n, 3] -> [n, 1], rgb of positions -> [n, 3])."""
         return None
-
